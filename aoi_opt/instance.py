@@ -1,0 +1,219 @@
+"""An instance: a scenario realised with a seed, plus the tables the simulator looks up.
+
+An instance fixes device positions (uniform over the area), balanced clusters and the UAV
+start cells. It precomputes, for every (cell, cluster) pair, the summed transmit power of the
+cluster's devices when served from that cell, so that a frame of the simulator is a handful
+of array lookups.
+
+File format (``format = "aoi-opt/instance"``, ``version = 1``)::
+
+    {"format": "aoi-opt/instance", "version": 1, "seed": 0,
+     "scenario": {...every Scenario field...},
+     "devices": [[x, y], ...],            # D positions, metres, BS at (0, 0)
+     "cluster_of_device": [k, ...],       # D cluster indices in [0, C)
+     "start_cells": [[i, j], ...]}        # U start cells
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from . import channel
+from .clustering import balanced_clusters
+from .errors import InstanceFileError, ScenarioError
+from .geometry import Grid
+from .io import read_versioned_json, write_json_atomic
+from .scenario import Scenario
+
+__all__ = ["Instance", "make_instance", "INSTANCE_FORMAT", "INSTANCE_VERSION"]
+
+INSTANCE_FORMAT = "aoi-opt/instance"
+INSTANCE_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """A realised scenario.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    seed : int or None
+        Seed it was made with (None for a hand-made instance).
+    devices : ndarray, shape (D, 2)
+        Device positions, metres.
+    cluster_of_device : ndarray of int64, shape (D,)
+    start_cells : ndarray of int64, shape (U, 2)
+        Start cell ``(i, j)`` of each UAV.
+    """
+
+    scenario: Scenario
+    seed: int | None
+    devices: np.ndarray
+    cluster_of_device: np.ndarray
+    start_cells: np.ndarray
+
+    def __post_init__(self):
+        s = self.scenario
+        devices = np.asarray(self.devices, dtype=float)
+        labels = np.asarray(self.cluster_of_device, dtype=np.int64)
+        starts = np.asarray(self.start_cells, dtype=np.int64).reshape(-1, 2)
+        if devices.shape != (s.devices, 2) or not np.isfinite(devices).all():
+            raise ScenarioError("devices", f"need {s.devices} finite [x, y] positions")
+        if labels.shape != (s.devices,):
+            raise ScenarioError("cluster_of_device", f"need {s.devices} cluster indices")
+        if labels.min() < 0 or labels.max() >= s.n_clusters:
+            raise ScenarioError("cluster_of_device", f"indices must lie in [0, {s.n_clusters - 1}]")
+        sizes = np.bincount(labels, minlength=s.n_clusters)
+        if sizes.max() > s.cluster_size or sizes.min() < 1:
+            raise ScenarioError(
+                "cluster_of_device",
+                f"cluster sizes {sizes.min()}..{sizes.max()}; each must be in [1, D_c = {s.cluster_size}]",
+            )
+        if len(starts) != s.uavs:
+            raise ScenarioError("start_cells", f"need one cell per UAV ({s.uavs})")
+        grid = s.grid()
+        for c in starts:
+            if not grid.contains(c) or not grid.allowed[grid.flat(c)]:
+                raise ScenarioError("start_cells", f"cell {tuple(c)} is off the grid or no-fly")
+        for name, arr in (
+            ("devices", devices),
+            ("cluster_of_device", labels),
+            ("start_cells", starts),
+        ):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    # ------------------------------------------------------------------ derived tables
+    @cached_property
+    def grid(self) -> Grid:
+        return self.scenario.grid()
+
+    @property
+    def n_clusters(self) -> int:
+        return self.scenario.n_clusters
+
+    @cached_property
+    def cluster_sizes(self) -> np.ndarray:
+        """Devices per cluster, shape (C,)."""
+        return np.bincount(self.cluster_of_device, minlength=self.n_clusters)
+
+    @cached_property
+    def device_weights(self) -> np.ndarray:
+        """``theta_d``, shape (D,)."""
+        s = self.scenario
+        if s.weights is None:
+            return np.full(s.devices, 1.0 / s.devices)
+        return np.asarray(s.weights, dtype=float)
+
+    @cached_property
+    def cluster_weights(self) -> np.ndarray:
+        """Summed ``theta_d`` of each cluster, shape (C,): AoI term = ``cluster_weights @ ages``."""
+        return np.bincount(
+            self.cluster_of_device, weights=self.device_weights, minlength=self.n_clusters
+        )
+
+    @cached_property
+    def device_power_w(self) -> np.ndarray:
+        """Transmit power of each device when served from each cell, W, shape (n_cells, D)."""
+        return channel.device_power(
+            self.scenario, self.grid.centres[:, None, :], self.devices[None]
+        )
+
+    @cached_property
+    def service_power_w(self) -> np.ndarray:
+        """Summed device power of serving cluster k from cell c, W, shape (n_cells, C)."""
+        one_hot = np.eye(self.n_clusters)[self.cluster_of_device]  # (D, C)
+        return self.device_power_w @ one_hot
+
+    @cached_property
+    def service_power(self) -> np.ndarray:
+        """:attr:`service_power_w` in the objective's power unit, shape (n_cells, C)."""
+        return self.service_power_w * channel.power_scale(self.scenario)
+
+    @cached_property
+    def bs_gain(self) -> np.ndarray:
+        """UAV-BS channel gain from each cell, linear, shape (n_cells,)."""
+        return channel.bs_gain(self.scenario, self.grid.centres)
+
+    @cached_property
+    def start_flat(self) -> np.ndarray:
+        """Flat start cell of each UAV, shape (U,)."""
+        return self.start_cells[:, 0] * self.scenario.grid_y + self.start_cells[:, 1]
+
+    @cached_property
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON of the instance (seed excluded), 16 hex digits."""
+        body = self.to_dict()
+        body.pop("seed")
+        text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        return {
+            "format": INSTANCE_FORMAT,
+            "version": INSTANCE_VERSION,
+            "seed": self.seed,
+            "scenario": self.scenario.to_dict(),
+            "devices": self.devices.tolist(),
+            "cluster_of_device": self.cluster_of_device.tolist(),
+            "start_cells": self.start_cells.tolist(),
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the instance file (atomically)."""
+        write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path) -> Instance:
+        """Read an instance file; a malformed file raises :class:`InstanceFileError`."""
+        data = read_versioned_json(path, INSTANCE_FORMAT, (INSTANCE_VERSION,))
+        missing = [
+            k for k in ("scenario", "devices", "cluster_of_device", "start_cells") if k not in data
+        ]
+        if missing:
+            raise InstanceFileError(f"{path}: missing field(s) {', '.join(missing)}")
+        if not isinstance(data["scenario"], dict):
+            raise InstanceFileError(f"{path}: field 'scenario' must be an object")
+        try:
+            return cls(
+                scenario=Scenario.from_dict(data["scenario"]),
+                seed=data.get("seed"),
+                devices=np.asarray(data["devices"], dtype=float),
+                cluster_of_device=np.asarray(data["cluster_of_device"], dtype=np.int64),
+                start_cells=np.asarray(data["start_cells"], dtype=np.int64),
+            )
+        except ScenarioError as exc:
+            raise InstanceFileError(f"{path}: {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise InstanceFileError(f"{path}: malformed arrays ({exc})") from None
+
+
+def make_instance(scenario: Scenario | None = None, seed: int = 0) -> Instance:
+    """Realise ``scenario`` (default: the paper's) with ``seed``.
+
+    Devices, clusters and start cells draw from independent child streams of
+    ``numpy.random.SeedSequence(seed)``, so changing the start rule leaves the devices alone.
+    """
+    s = scenario if scenario is not None else Scenario()
+    dev_ss, clu_ss, start_ss = np.random.SeedSequence(seed).spawn(3)
+    half = np.array([s.grid_x, s.grid_y]) * s.cell_side / 2
+    devices = np.random.default_rng(dev_ss).uniform(-half, half, size=(s.devices, 2))
+    labels = balanced_clusters(devices, s.n_clusters, np.random.default_rng(clu_ss))
+    grid = s.grid()
+    if s.start == "bs":
+        starts = np.tile(grid.bs_cell(), (s.uavs, 1))
+    elif s.start == "random":
+        free = np.flatnonzero(grid.allowed)
+        picks = np.random.default_rng(start_ss).choice(free, size=s.uavs)
+        starts = grid.coords[picks]
+    else:
+        starts = np.array(s.start)
+    return Instance(s, int(seed), devices, labels, starts)

@@ -1,0 +1,64 @@
+"""Versioned JSON files, written atomically.
+
+Every file aoi-opt writes is one JSON object with a ``format`` tag (``"aoi-opt/instance"``,
+``"aoi-opt/plan"``, ...) and an integer ``version``. A file is written to a temporary name
+in the same folder and renamed into place, so a crash never leaves half a file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from .errors import InstanceFileError
+
+__all__ = ["write_json_atomic", "read_versioned_json", "atomic_write_bytes"]
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and an atomic rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: str | Path, obj: dict[str, Any]) -> None:
+    """Write ``obj`` as indented JSON to ``path`` atomically."""
+    atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
+
+
+def read_versioned_json(path: str | Path, fmt: str, versions: tuple[int, ...]) -> dict[str, Any]:
+    """Read a JSON object and check its ``format`` tag and ``version``.
+
+    Raises
+    ------
+    InstanceFileError
+        If the file cannot be read, is not JSON, or has another format or version.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise InstanceFileError(f"cannot read {path}: {exc.strerror}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InstanceFileError(f"{path} is not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise InstanceFileError(f"{path}: field 'format' is {got!r}; expected {fmt!r}")
+    if data.get("version") not in versions:
+        raise InstanceFileError(
+            f"{path}: field 'version' is {data.get('version')!r}; this aoi-opt reads {list(versions)}"
+        )
+    return data

@@ -1,0 +1,175 @@
+"""Plans (a move and a cluster per UAV per frame), their files, and their exact score on P1.
+
+File format (``format = "aoi-opt/plan"``, ``version = 1``)::
+
+    {"format": "aoi-opt/plan", "version": 1,
+     "instance_digest": "7e97fff295b63a52",   # optional: Instance.digest it was made for
+     "moves": [["H", "N"], ...],              # T rows of U letters from N, S, E, W, H
+     "clusters": [[0, 3], ...],               # T rows of U cluster indices in [0, C)
+     "meta": {...}}                           # optional, free-form (method, objective, ...)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import IllegalPlanError, InstanceFileError
+from .geometry import MOVE_NAMES, N_MOVES
+from .instance import Instance
+from .io import read_versioned_json, write_json_atomic
+from .simulator import SwarmSimulator
+
+__all__ = ["Plan", "PlanScore", "evaluate_plan", "PLAN_FORMAT", "PLAN_VERSION"]
+
+PLAN_FORMAT = "aoi-opt/plan"
+PLAN_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """An open-loop plan for one episode.
+
+    Attributes
+    ----------
+    moves : ndarray of int64, shape (T, U)
+        Move index per frame and UAV (0..4 = N, S, E, W, H).
+    clusters : ndarray of int64, shape (T, U)
+        Served cluster per frame and UAV.
+    instance_digest : str or None
+        Digest of the instance the plan was made for; checked by :func:`evaluate_plan`.
+    meta : dict
+        Free-form provenance (solver, status, ...).
+    """
+
+    moves: np.ndarray
+    clusters: np.ndarray
+    instance_digest: str | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        moves = np.asarray(self.moves, dtype=np.int64)
+        clusters = np.asarray(self.clusters, dtype=np.int64)
+        if moves.ndim != 2 or moves.shape != clusters.shape:
+            raise ValueError(
+                f"moves and clusters must both have shape (T, U); got {moves.shape}, {clusters.shape}"
+            )
+        object.__setattr__(self, "moves", moves)
+        object.__setattr__(self, "clusters", clusters)
+
+    @property
+    def horizon(self) -> int:
+        return self.moves.shape[0]
+
+    @property
+    def n_uavs(self) -> int:
+        return self.moves.shape[1]
+
+    def to_dict(self) -> dict:
+        return {
+            "format": PLAN_FORMAT,
+            "version": PLAN_VERSION,
+            "instance_digest": self.instance_digest,
+            "moves": [[MOVE_NAMES[m] for m in row] for row in self.moves.tolist()],
+            "clusters": self.clusters.tolist(),
+            "meta": self.meta,
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the plan file (atomically)."""
+        write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def load(cls, path: str | Path) -> Plan:
+        """Read a plan file; a malformed file raises :class:`InstanceFileError`."""
+        data = read_versioned_json(path, PLAN_FORMAT, (PLAN_VERSION,))
+        try:
+            moves = [[MOVE_NAMES.index(m) for m in row] for row in data["moves"]]
+            return cls(
+                moves=np.array(moves, dtype=np.int64).reshape(len(moves), -1),
+                clusters=np.array(data["clusters"], dtype=np.int64),
+                instance_digest=data.get("instance_digest"),
+                meta=dict(data.get("meta") or {}),
+            )
+        except KeyError as exc:
+            raise InstanceFileError(f"{path}: missing field {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise InstanceFileError(
+                f"{path}: field 'moves' must hold letters from {', '.join(MOVE_NAMES)} and"
+                f" field 'clusters' integers, in T rows of U ({exc})"
+            ) from None
+
+
+@dataclass(frozen=True)
+class PlanScore:
+    """Exact score of one plan on P1.
+
+    Attributes
+    ----------
+    objective : float
+        P1: mean over the T frames of (AoI term + power term).
+    average_aoi : float
+        Mean over frames of the AoI term (the figures' y-axis).
+    mean_power_term : float
+        Mean over frames of the power term.
+    aoi_terms, power_terms : ndarray, shape (T,)
+        Per-frame terms.
+    """
+
+    objective: float
+    average_aoi: float
+    mean_power_term: float
+    aoi_terms: np.ndarray
+    power_terms: np.ndarray
+
+
+def evaluate_plan(instance: Instance, plan: Plan, check_digest: bool = True) -> PlanScore:
+    """Replay ``plan`` in the simulator and score it on P1.
+
+    Raises
+    ------
+    IllegalPlanError
+        At the first frame and UAV whose move is illegal or whose cluster is out of range.
+    InstanceFileError
+        If the plan's shape does not match the instance, or (with ``check_digest``) it was
+        made for another instance.
+    """
+    s = instance.scenario
+    if plan.moves.shape != (s.horizon, s.uavs):
+        raise InstanceFileError(
+            f"plan has shape (T, U) = {plan.moves.shape}; the instance needs ({s.horizon}, {s.uavs})"
+        )
+    if check_digest and plan.instance_digest not in (None, instance.digest):
+        raise InstanceFileError(
+            f"plan was made for instance {plan.instance_digest}, not {instance.digest}"
+        )
+    sim = SwarmSimulator(instance)
+    state = sim.reset(1)
+    aoi, power = np.empty(s.horizon), np.empty(s.horizon)
+    for t in range(s.horizon):
+        moves, clusters = plan.moves[t], plan.clusters[t]
+        for u in range(s.uavs):
+            if not 0 <= moves[u] < N_MOVES:
+                raise IllegalPlanError(t, u, f"move index {moves[u]} not in [0, 5)")
+            if not 0 <= clusters[u] < s.n_clusters:
+                raise IllegalPlanError(t, u, f"cluster {clusters[u]} not in [0, {s.n_clusters})")
+        out = sim.step(state, moves[None], clusters[None])
+        if out.illegal.any():
+            u = int(np.flatnonzero(out.illegal[0])[0])
+            cell = instance.grid.cell(state.cells[0, u])
+            raise IllegalPlanError(
+                t,
+                u,
+                f"move {MOVE_NAMES[moves[u]]} from cell {cell} leaves the grid or enters the no-fly zone",
+            )
+        aoi[t], power[t] = out.aoi_term[0], out.power_term[0]
+        state = out.state
+    return PlanScore(
+        objective=float(np.mean(aoi + power)),
+        average_aoi=float(aoi.mean()),
+        mean_power_term=float(power.mean()),
+        aoi_terms=aoi,
+        power_terms=power,
+    )

@@ -1,0 +1,250 @@
+"""The one interface by which every policy, planner and learned scheme is run and scored.
+
+A policy is anything with ``name``, ``reset``, ``act`` and ``observe`` (:class:`Policy`). It
+is handed the full batched state each frame and is trusted to use only the information its
+scheme may know (a decentralised learner keeps its own AoI estimate, for instance).
+:func:`evaluate_policy` runs N episodes in batches through the simulator and scores them on P1;
+:func:`check_policy` is the conformance check that every policy must pass.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from scipy import stats
+
+from .instance import Instance
+from .plan import Plan
+from .simulator import StepResult, SwarmSimulator, SwarmState
+
+__all__ = [
+    "Policy",
+    "BasePolicy",
+    "PlanPolicy",
+    "PolicyScore",
+    "evaluate_policy",
+    "check_policy",
+    "mean_ci",
+]
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What acts in the simulator.
+
+    ``reset`` is called before each batch of episodes, ``act`` once per frame, and
+    ``observe`` after each frame with its result.
+    """
+
+    name: str
+
+    def reset(self, sim: SwarmSimulator, batch: int, rng: np.random.Generator) -> None:
+        """Prepare for ``batch`` new episodes of ``sim``; draw any randomness from ``rng``."""
+
+    def act(self, state: SwarmState) -> tuple[np.ndarray, np.ndarray]:
+        """Moves and clusters, each of shape (B, U) and dtype int."""
+
+    def observe(self, result: StepResult) -> None:
+        """See the outcome of the frame just played."""
+
+
+class BasePolicy:
+    """Convenience base: stores the simulator, batch and generator; ``observe`` does nothing."""
+
+    name = "base"
+
+    def reset(self, sim: SwarmSimulator, batch: int, rng: np.random.Generator) -> None:
+        self.sim = sim
+        self.batch = batch
+        self.rng = rng
+
+    def act(self, state: SwarmState) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+        raise NotImplementedError
+
+    def observe(self, result: StepResult) -> None:
+        pass
+
+
+class PlanPolicy(BasePolicy):
+    """Replays one open-loop :class:`~aoi_opt.plan.Plan` in every episode of the batch."""
+
+    def __init__(self, plan: Plan, name: str = "plan"):
+        self.plan = plan
+        self.name = name
+
+    def reset(self, sim, batch, rng):
+        if self.plan.moves.shape != (sim.horizon, sim.n_uavs):
+            raise ValueError(
+                f"plan shape {self.plan.moves.shape} does not fit (T, U) = ({sim.horizon}, {sim.n_uavs})"
+            )
+        super().reset(sim, batch, rng)
+
+    def act(self, state):
+        t = int(state.frame[0])
+        b = state.batch
+        return (
+            np.broadcast_to(self.plan.moves[t], (b, self.sim.n_uavs)).copy(),
+            np.broadcast_to(self.plan.clusters[t], (b, self.sim.n_uavs)).copy(),
+        )
+
+
+def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float]:
+    """Mean and half-width of the Student-t confidence interval of the mean (nan for n < 2)."""
+    x = np.asarray(x, dtype=float)
+    if x.size < 2:
+        return float(x.mean()) if x.size else math.nan, math.nan
+    half = stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)
+    return float(x.mean()), float(half)
+
+
+@dataclass(frozen=True)
+class PolicyScore:
+    """Score of a policy over N episodes, with 95% confidence half-widths.
+
+    Per-episode arrays have shape (N,): ``objectives`` is P1 of each episode,
+    ``average_aois`` its mean AoI term, ``power_terms`` its mean power term.
+    """
+
+    name: str
+    episodes: int
+    objective: float
+    objective_ci: float
+    average_aoi: float
+    average_aoi_ci: float
+    power_term: float
+    illegal_moves: int
+    objectives: np.ndarray
+    average_aois: np.ndarray
+    power_terms: np.ndarray
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (without per-episode arrays)."""
+        return {
+            "policy": self.name,
+            "episodes": self.episodes,
+            "objective": self.objective,
+            "objective_ci95": self.objective_ci,
+            "average_aoi": self.average_aoi,
+            "average_aoi_ci95": self.average_aoi_ci,
+            "power_term": self.power_term,
+            "illegal_moves": self.illegal_moves,
+        }
+
+
+def evaluate_policy(
+    policy: Policy,
+    instance: Instance,
+    episodes: int = 100,
+    batch_size: int = 1024,
+    seed: int | np.random.Generator | None = 0,
+    progress: bool = False,
+) -> PolicyScore:
+    """Run ``episodes`` episodes of ``policy`` on ``instance`` and score them on P1.
+
+    Episodes run in batches of at most ``batch_size``; one generator made from ``seed``
+    feeds the policy across batches, so the same seed and batch size give the same scores.
+    ``progress`` shows a bar in episodes.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    rng = np.random.default_rng(seed)
+    sim = SwarmSimulator(instance)
+    horizon = sim.horizon
+    aoi = np.empty(episodes)
+    power = np.empty(episodes)
+    illegal = 0
+    bar = _progress(episodes, policy.name) if progress else None
+    try:
+        for start in range(0, episodes, batch_size):
+            b = min(batch_size, episodes - start)
+            policy.reset(sim, b, rng)
+            state = sim.reset(b)
+            aoi_sum = np.zeros(b)
+            power_sum = np.zeros(b)
+            for _ in range(horizon):
+                moves, clusters = policy.act(state)
+                out = sim.step(state, moves, clusters)
+                policy.observe(out)
+                aoi_sum += out.aoi_term
+                power_sum += out.power_term
+                illegal += int(out.illegal.sum())
+                state = out.state
+                if bar is not None:
+                    bar.update(b / horizon)
+            aoi[start : start + b] = aoi_sum / horizon
+            power[start : start + b] = power_sum / horizon
+    finally:
+        if bar is not None:
+            bar.close()
+    objectives = aoi + power
+    obj, obj_ci = mean_ci(objectives)
+    a, a_ci = mean_ci(aoi)
+    return PolicyScore(
+        name=policy.name,
+        episodes=episodes,
+        objective=obj,
+        objective_ci=obj_ci,
+        average_aoi=a,
+        average_aoi_ci=a_ci,
+        power_term=float(power.mean()),
+        illegal_moves=illegal,
+        objectives=objectives,
+        average_aois=aoi,
+        power_terms=power,
+    )
+
+
+def _progress(total: int, name: str):
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        desc=name,
+        unit="episode",
+        bar_format="{l_bar}{bar}| {n:.0f}/{total} episodes [{elapsed}<{remaining}]",
+    )
+
+
+def check_policy(policy: Policy, instance: Instance, batch: int = 3, seed: int = 0) -> None:
+    """Conformance check: raise ``AssertionError`` where ``policy`` breaks the interface.
+
+    Checks that it has a name, returns integer arrays of shape (B, U) in range, never asks
+    for an illegal move, leaves the state untouched, and gives the same actions for the
+    same seed.
+    """
+    assert isinstance(policy, Policy), f"{policy!r} lacks name/reset/act/observe"
+    assert isinstance(policy.name, str) and policy.name, "policy.name must be a non-empty string"
+    sim = SwarmSimulator(instance)
+
+    def rollout():
+        policy.reset(sim, batch, np.random.default_rng(seed))
+        state = sim.reset(batch)
+        actions = []
+        for t in range(sim.horizon):
+            before = (state.cells.copy(), state.ages.copy())
+            moves, clusters = policy.act(state)
+            moves, clusters = np.asarray(moves), np.asarray(clusters)
+            assert np.array_equal(state.cells, before[0]) and np.array_equal(
+                state.ages, before[1]
+            ), "act() must not modify the state"
+            for name, arr, hi in (("moves", moves, 5), ("clusters", clusters, sim.n_clusters)):
+                assert arr.shape == (batch, sim.n_uavs), f"{name} shape {arr.shape}"
+                assert np.issubdtype(arr.dtype, np.integer), f"{name} dtype {arr.dtype}"
+                assert arr.min() >= 0 and arr.max() < hi, f"{name} out of [0, {hi}) at frame {t}"
+            out = sim.step(state, moves, clusters)
+            assert not out.illegal.any(), f"illegal move at frame {t}"
+            policy.observe(out)
+            actions.append((moves.copy(), clusters.copy()))
+            state = out.state
+        return actions
+
+    first, second = rollout(), rollout()
+    for t, ((m1, c1), (m2, c2)) in enumerate(zip(first, second, strict=True)):
+        assert np.array_equal(m1, m2) and np.array_equal(c1, c2), (
+            f"same seed, other action at frame {t}"
+        )

@@ -1,0 +1,44 @@
+"""Registry of named policies, filled from the ``aoi_opt.policies`` entry-point group.
+
+``aoi_opt`` must not import ``baselines`` or ``rl``; they plug their policies in by entry
+points declared in ``pyproject.toml``, and the CLI and the conformance tests list them here.
+A factory takes the instance and keyword options and returns a :class:`~aoi_opt.policy.Policy`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib.metadata import entry_points
+
+from .errors import AoiOptError
+
+__all__ = ["policy_names", "make_policy", "register_policy"]
+
+_EXTRA: dict[str, Callable] = {}
+
+
+def register_policy(name: str, factory: Callable) -> None:
+    """Register a policy factory under ``name`` at run time (besides the entry points)."""
+    _EXTRA[name] = factory
+
+
+def _entries() -> dict[str, object]:
+    found = {ep.name: ep for ep in entry_points(group="aoi_opt.policies")}
+    found.update(_EXTRA)
+    return found
+
+
+def policy_names() -> list[str]:
+    """Names of every registered policy, sorted."""
+    return sorted(_entries())
+
+
+def make_policy(name: str, instance, **options):
+    """Build the policy registered as ``name`` for ``instance``."""
+    entries = _entries()
+    if name not in entries:
+        raise AoiOptError(f"unknown policy {name!r}; allowed: {', '.join(sorted(entries))}")
+    factory = entries[name]
+    if hasattr(factory, "load"):
+        factory = factory.load()
+    return factory(instance, **options)

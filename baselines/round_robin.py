@@ -1,0 +1,30 @@
+"""Cyclic round robin: the UAVs hover and serve the clusters in turn.
+
+At frame t UAV u serves cluster ``(t U + u) mod C``, so each frame serves U consecutive
+clusters of the cycle 0, 1, ..., C-1, 0, ...; with equal weights no schedule beats this in
+steady state (SPEC). The UAVs never move, so the power term is whatever the start cells give.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aoi_opt.geometry import HOVER
+from aoi_opt.policy import BasePolicy
+
+__all__ = ["RoundRobin"]
+
+
+class RoundRobin(BasePolicy):
+    """Hover and serve cluster ``(t U + u) mod C`` at frame t."""
+
+    name = "round-robin"
+
+    def __init__(self, instance=None):
+        pass
+
+    def act(self, state):
+        u = np.arange(self.sim.n_uavs)
+        clusters = (state.frame[:, None] * self.sim.n_uavs + u[None, :]) % self.sim.n_clusters
+        moves = np.full(state.cells.shape, HOVER, dtype=np.int64)
+        return moves, clusters.astype(np.int64)

@@ -1,0 +1,1 @@
+"""Experiments, sweeps and figures that reproduce the paper and go past it."""
