@@ -158,7 +158,7 @@ def evaluate_policy(
     aoi = np.empty(episodes)
     power = np.empty(episodes)
     illegal = 0
-    bar = _progress(episodes, policy.name) if progress else None
+    bar = _progress(episodes, horizon, policy.name) if progress else None
     try:
         for start in range(0, episodes, batch_size):
             b = min(batch_size, episodes - start)
@@ -175,7 +175,7 @@ def evaluate_policy(
                 illegal += int(out.illegal.sum())
                 state = out.state
                 if bar is not None:
-                    bar.update(b / horizon)
+                    bar.update(b)  # counted in episode-frames, shown in episodes
             aoi[start : start + b] = aoi_sum / horizon
             power[start : start + b] = power_sum / horizon
     finally:
@@ -199,14 +199,16 @@ def evaluate_policy(
     )
 
 
-def _progress(total: int, name: str):
+def _progress(episodes: int, horizon: int, name: str):
     from tqdm.auto import tqdm
 
+    # Integer episode-frames keep the count exact; unit_scale shows them as episodes.
     return tqdm(
-        total=total,
+        total=episodes * horizon,
         desc=name,
         unit="episode",
-        bar_format="{l_bar}{bar}| {n:.0f}/{total} episodes [{elapsed}<{remaining}]",
+        unit_scale=1 / horizon,
+        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} episodes [{elapsed}<{remaining}, {rate_fmt}]",
     )
 
 

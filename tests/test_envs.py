@@ -1,0 +1,358 @@
+"""The gymnasium and PettingZoo environments: official checkers and agreement with the simulator."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import aoi_opt
+from aoi_opt import HOVER, Plan, Scenario, SwarmSimulator, evaluate_plan, make_instance
+from aoi_opt.envs import (
+    ENV_ID,
+    EnvArgumentError,
+    UAVSwarmEnv,
+    decode_action,
+    encode_action,
+    parallel_env,
+)
+from aoi_opt.errors import ScenarioError
+from aoi_opt.geometry import MOVES
+
+N, S, E, W = 0, 1, 2, 3
+
+# Every configuration the checkers run over: (id, kwargs).
+CONFIGS = [
+    ("small", {"scenario": "small", "instance_seed": 0}),
+    ("tiny", {"scenario": "tiny", "instance_seed": 1}),
+    (
+        "grid4x3",
+        {
+            "scenario": "tiny",
+            "grid_x": 4,
+            "grid_y": 3,
+            "uavs": 2,
+            "no_fly": [],
+            "instance_seed": 2,
+        },
+    ),
+    ("paper-u3", {"scenario": "paper", "uavs": 3, "instance_seed": 0}),
+    ("small-device", {"scenario": "small", "aoi_resolution": "device"}),
+    ("small-random-start", {"scenario": "small", "uavs": 3, "start": "random"}),
+]
+CONFIG_IDS = [c[0] for c in CONFIGS]
+CONFIG_KW = [c[1] for c in CONFIGS]
+
+
+def _masked_joint_action(obs, rng, n_clusters):
+    """A uniformly random legal (move, cluster) per UAV from the centralised observation."""
+    mask = obs["action_mask"].astype(bool)
+    moves = np.array([rng.choice(np.flatnonzero(m)) for m in mask])
+    clusters = rng.integers(0, n_clusters, size=len(mask))
+    return np.stack([moves, clusters], axis=1)
+
+
+# ---------------------------------------------------------------------- registration & checkers
+def test_make_after_import_aoi_opt():
+    assert ENV_ID in gymnasium.registry
+    env = gymnasium.make("aoi_opt/UAVSwarm-v0", scenario="small", instance_seed=0, uavs=3)
+    assert isinstance(env.unwrapped, UAVSwarmEnv)
+    obs, _ = env.reset(seed=0)
+    assert obs["cells"].shape == (3, 2)
+    assert obs["aoi"].shape == (env.unwrapped.instance.scenario.n_clusters,)
+    assert env.action_space.shape == (3, 2)
+    assert env.unwrapped.instance.scenario.uavs == 3
+    assert aoi_opt.envs.register_envs() is None  # idempotent, no "overriding" warning
+    env.close()
+
+
+@pytest.mark.parametrize("kwargs", CONFIG_KW, ids=CONFIG_IDS)
+def test_gymnasium_check_env(kwargs):
+    env = gymnasium.make(ENV_ID, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any checker warning fails the test
+        check_env(env.unwrapped)
+    env.close()
+
+
+@pytest.mark.parametrize("kwargs", CONFIG_KW, ids=CONFIG_IDS)
+def test_pettingzoo_parallel_api(kwargs):
+    env = parallel_env(**kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(env, num_cycles=200)
+    parallel_seed_test(lambda: parallel_env(**kwargs), num_cycles=50)
+
+
+# ---------------------------------------------------------------------- centralised env
+def test_episode_return_is_minus_T_times_plan_objective():
+    env = UAVSwarmEnv(scenario="small", uavs=3, instance_seed=4)
+    inst, T = env.instance, env.horizon
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset(seed=0)
+    played, total, steps = [], 0.0, 0
+    while True:
+        action = _masked_joint_action(obs, rng, env.n_clusters)
+        played.append(action)
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert not terminated
+        assert reward == pytest.approx(-info["cost"], abs=0)
+        assert info["cost"] == pytest.approx(info["aoi_term"] + info["power_term"], rel=1e-12)
+        total += reward
+        steps += 1
+        if truncated:
+            break
+    assert steps == T
+    played = np.array(played)  # (T, U, 2)
+    plan = Plan(played[..., 0], played[..., 1], instance_digest=inst.digest)
+    score = evaluate_plan(inst, plan)
+    assert abs(total - (-T * score.objective)) <= 1e-9 * max(1.0, T * score.objective)
+
+
+def test_truncation_only_at_horizon_and_reset_needed_after():
+    env = UAVSwarmEnv(scenario="tiny")
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(np.zeros((1, 2), dtype=np.int64))
+    env.reset(seed=1)
+    hover = np.array([[HOVER, 0]])
+    for t in range(1, env.horizon + 1):
+        _, _, terminated, truncated, info = env.step(hover)
+        assert info["frame"] == t
+        assert terminated is False
+        assert truncated is (t == env.horizon)
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(hover)
+    obs, info = env.reset()
+    assert info == {"frame": 0}
+    assert np.all(obs["aoi"] == env.instance.scenario.a_init)
+
+
+def test_illegal_move_taken_as_hover_and_reported():
+    # small: 5 x 5, BS cell (2, 2), no-fly (3, 3). UAV 0 goes N to (2, 3); E then enters (3, 3).
+    env = UAVSwarmEnv(scenario="small", uavs=2)
+    env.reset(seed=0)
+    obs, *_ = env.step(np.array([[N, 0], [S, 1]]))
+    assert obs["cells"].tolist() == [[2, 3], [2, 1]]
+    assert obs["action_mask"][0].tolist() == [1, 1, 0, 1, 1]  # E blocked by the no-fly cell
+    before = env.state
+
+    obs_bad, r_bad, _, _, info_bad = env.step(np.array([[E, 2], [W, 3]]))
+    assert info_bad["illegal"].tolist() == [True, False]
+    assert obs_bad["cells"].tolist() == [[2, 3], [1, 1]]
+
+    env.state = before  # replay the same frame with an explicit hover
+    obs_h, r_h, _, _, info_h = env.step(np.array([[HOVER, 2], [W, 3]]))
+    assert info_h["illegal"].tolist() == [False, False]
+    assert r_bad == r_h
+    for key in ("cells", "aoi", "action_mask"):
+        np.testing.assert_array_equal(obs_bad[key], obs_h[key])
+    np.testing.assert_array_equal(info_bad["rewards"], info_h["rewards"])
+
+
+def test_off_grid_move_is_illegal():
+    env = UAVSwarmEnv(scenario="tiny")  # 3 x 3, start (1, 1)
+    env.reset(seed=0)
+    env.step(np.array([[S, 0]]))
+    obs, _, _, _, info = env.step(np.array([[S, 0]]))
+    assert info["illegal"].tolist() == [True]
+    assert obs["cells"].tolist() == [[1, 0]]
+    assert obs["action_mask"].tolist() == [[1, 0, 1, 1, 1]]
+
+
+def test_mask_and_cells_follow_the_grid_tables():
+    env = UAVSwarmEnv(scenario="small", uavs=4, start="random", instance_seed=3)
+    grid = env.instance.grid
+    obs, _ = env.reset(seed=5)
+    seen_blocked = False
+    for _ in range(env.horizon):
+        flat = env.state.cells[0]
+        np.testing.assert_array_equal(obs["cells"], grid.coords[flat])
+        np.testing.assert_array_equal(obs["action_mask"], grid.legal[flat].astype(np.int8))
+        seen_blocked |= not obs["action_mask"].all()
+        prev = obs["cells"]
+        action = env.action_space.sample()  # unmasked: illegal moves happen
+        obs, _, _, _, info = env.step(action)
+        # each UAV moved by its move's offset, or stayed when the move was illegal
+        expect = prev + np.where(info["illegal"][:, None], 0, MOVES[action[:, 0]])
+        np.testing.assert_array_equal(obs["cells"], expect)
+    assert seen_blocked  # the test exercised blocked moves
+
+
+def test_device_resolution_matches_clusters():
+    kw = {"scenario": "small", "uavs": 3, "instance_seed": 7}
+    env_c = UAVSwarmEnv(**kw)
+    env_d = UAVSwarmEnv(aoi_resolution="device", **kw)
+    inst = env_d.instance
+    assert env_d.observation_space["aoi"].shape == (inst.scenario.devices,)
+    obs_c, _ = env_c.reset(seed=0)
+    obs_d, _ = env_d.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(env_c.horizon):
+        np.testing.assert_array_equal(obs_d["aoi"], obs_c["aoi"][inst.cluster_of_device])
+        assert obs_d["aoi"] in env_d.observation_space["aoi"]
+        a = _masked_joint_action(obs_c, rng, env_c.n_clusters)
+        obs_c, r_c, *_ = env_c.step(a)
+        obs_d, r_d, *_ = env_d.step(a)
+        assert r_c == r_d
+    # devices of one cluster share one age; different clusters can differ
+    for k in range(inst.n_clusters):
+        assert np.unique(obs_d["aoi"][inst.cluster_of_device == k]).size == 1
+    assert np.unique(obs_d["aoi"]).size > 1
+
+
+def test_bad_arguments_raise_named_errors():
+    with pytest.raises(EnvArgumentError, match="aoi_resolution"):
+        UAVSwarmEnv(scenario="tiny", aoi_resolution="cell")
+    with pytest.raises(EnvArgumentError, match="render_mode"):
+        UAVSwarmEnv(scenario="tiny", render_mode="human")
+    with pytest.raises(ScenarioError, match="uavz"):
+        UAVSwarmEnv(scenario="tiny", uavz=2)
+    inst = make_instance(Scenario.preset("tiny"), seed=0)
+    with pytest.raises(EnvArgumentError, match="instance"):
+        UAVSwarmEnv(instance=inst, uavs=2)
+    env = UAVSwarmEnv(scenario="tiny")
+    env.reset(seed=0)
+    for bad in (np.array([[5, 0]]), np.array([[0, env.n_clusters]]), np.zeros((2, 2), int)):
+        with pytest.raises(EnvArgumentError, match="action"):
+            env.step(bad)
+
+
+def test_instance_toml_and_scenario_object(tmp_path):
+    inst = make_instance(Scenario.preset("small", uavs=3), seed=11)
+    env = UAVSwarmEnv(instance=inst, scenario="paper")  # the instance wins
+    assert env.instance is inst
+    path = tmp_path / "s.toml"
+    path.write_text('preset = "tiny"\nuavs = 2\n')
+    env = UAVSwarmEnv(scenario=path, instance_seed=3)
+    assert env.instance.scenario == Scenario.preset("tiny", uavs=2)
+    assert env.instance.digest == make_instance(Scenario.preset("tiny", uavs=2), 3).digest
+    env = UAVSwarmEnv(scenario=Scenario.preset("tiny"), horizon=9)
+    assert env.horizon == 9
+
+
+def test_ansi_render_shows_uavs_no_fly_and_ages():
+    env = gymnasium.make(ENV_ID, scenario="small", uavs=2, render_mode="ansi")
+    env.reset(seed=0)
+    text = env.render()
+    rows = text.splitlines()
+    assert "*2" in text  # both UAVs in the BS cell
+    # the row of j = 3 holds the no-fly cell (3, 3) in column i = 3
+    row_j3 = next(r for r in rows if r.startswith("  3 |"))
+    assert row_j3.split("|")[1].split()[3] == "#"
+    env.step(np.array([[N, 0], [S, 1]]))
+    text = env.render()
+    assert "frame 1/12" in text and "ages 1 1 2 2" in text
+    env.close()
+
+
+# ---------------------------------------------------------------------- parallel env
+def test_parallel_rewards_match_simulator():
+    kw = {"scenario": "small", "uavs": 3, "instance_seed": 5}
+    env = parallel_env(**kw)
+    sim = SwarmSimulator(env.instance)
+    C = env.n_clusters
+    obs, _ = env.reset(seed=3)
+    state = sim.reset(1)
+    rng = np.random.default_rng(2)
+    frames = 0
+    while env.agents:
+        acts = {a: int(rng.integers(0, 5 * C)) for a in env.agents}  # illegal moves too
+        moves, clusters = decode_action(np.array([acts[a] for a in env.possible_agents]), C)
+        ref = sim.step(state, moves[None], clusters[None])
+        state = ref.state
+        live = list(env.agents)
+        obs, rewards, terms, truncs, infos = env.step(acts)
+        frames += 1
+        for u, a in enumerate(live):
+            assert rewards[a] == ref.rewards[0, u]
+            assert infos[a]["illegal"] == ref.illegal[0, u]
+            assert infos[a]["uav_power"] == ref.uav_power[0, u]
+            assert infos[a]["bs_gain"] == ref.bs_gain[0, u]
+            assert infos[a]["cost"] == ref.cost[0]
+            assert terms[a] is False
+            assert truncs[a] is (frames == env.horizon)
+            np.testing.assert_array_equal(
+                obs[a]["cell"], env.instance.grid.coords[state.cells[0, u]]
+            )
+            np.testing.assert_array_equal(obs[a]["aoi"], state.ages[0].astype(np.float32))
+            np.testing.assert_array_equal(
+                obs[a]["action_mask"], np.repeat(ref.legal[0, u], C).astype(np.int8)
+            )
+        st = env.state()
+        assert st in env.state_space
+        np.testing.assert_array_equal(
+            st[: 2 * len(live)], env.instance.grid.coords[state.cells[0]].ravel()
+        )
+    assert frames == env.horizon
+    assert env.agents == []
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step({})
+
+
+def test_parallel_mask_marks_every_cluster_of_a_legal_move():
+    env = parallel_env(scenario="tiny")  # 3 x 3, start (1, 1), no-fly (2, 2)
+    C = env.n_clusters
+    env.reset(seed=0)
+    obs, *_ = env.step({"uav_0": env.encode_action(N, 0)})  # to (1, 2): E enters (2, 2)
+    mask = obs["uav_0"]["action_mask"]
+    for a in range(5 * C):
+        move, _ = env.decode_action(a)
+        assert mask[a] == (move not in (N, E))  # N leaves the grid, E is no-fly
+    _, _, _, _, infos = env.step({"uav_0": env.encode_action(E, 1)})
+    assert infos["uav_0"]["illegal"] is True
+
+
+def test_parallel_device_resolution_and_missing_action():
+    env = parallel_env(scenario="small", aoi_resolution="device")
+    inst = env.instance
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step({"uav_0": encode_action(HOVER, 1, env.n_clusters), "uav_1": 3})
+    ages = obs["uav_0"]["aoi"]
+    assert ages.shape == (inst.scenario.devices,)
+    clusters = inst.cluster_of_device
+    np.testing.assert_array_equal(ages[clusters == 1], 1.0)
+    assert env.decode_action(3) == (N, 3)  # uav_1 served cluster 3; clusters 0 and 2 aged
+    np.testing.assert_array_equal(ages[clusters == 3], 1.0)
+    assert np.all(ages[(clusters == 0) | (clusters == 2)] == 2.0)
+    assert env.state().shape == env.state_space.shape
+    with pytest.raises(EnvArgumentError, match="uav_1"):
+        env.step({"uav_0": 0})
+    with pytest.raises(EnvArgumentError, match="actions"):
+        env.step({"uav_0": 0, "uav_1": 5 * env.n_clusters})
+
+
+def test_encode_decode_round_trip():
+    for C in (1, 2, 12):
+        acts = np.arange(5 * C)
+        moves, clusters = decode_action(acts, C)
+        assert moves.max() == 4 and clusters.max() == C - 1
+        np.testing.assert_array_equal(encode_action(moves, clusters, C), acts)
+        for a in range(5 * C):
+            m, k = decode_action(a, C)
+            assert isinstance(m, int) and encode_action(m, k, C) == a
+    with pytest.raises(EnvArgumentError):
+        encode_action(5, 0, 3)
+    with pytest.raises(EnvArgumentError):
+        encode_action(0, 3, 3)
+    with pytest.raises(EnvArgumentError):
+        decode_action(15, 3)
+
+
+def test_seeded_reset_makes_space_sampling_reproducible():
+    env = UAVSwarmEnv(scenario="small", uavs=3)
+    draws = []
+    for _ in range(2):
+        env.reset(seed=13)
+        draws.append(np.stack([env.action_space.sample() for _ in range(5)]))
+    np.testing.assert_array_equal(draws[0], draws[1])
+    env.reset(seed=14)
+    assert not np.array_equal(np.stack([env.action_space.sample() for _ in range(5)]), draws[0])
+    par = parallel_env(scenario="small", uavs=3)
+    par.reset(seed=13)
+    first = [par.action_space(a).sample() for a in par.agents]
+    par.reset(seed=13)
+    assert [par.action_space(a).sample() for a in par.agents] == first
