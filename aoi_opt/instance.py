@@ -28,7 +28,7 @@ from . import channel
 from .clustering import balanced_clusters
 from .errors import InstanceFileError, ScenarioError
 from .geometry import Grid
-from .io import read_versioned_json, write_json_atomic
+from .io import integer_array, read_versioned_json, write_json_atomic
 from .scenario import Scenario
 
 __all__ = ["Instance", "make_instance", "INSTANCE_FORMAT", "INSTANCE_VERSION"]
@@ -62,8 +62,8 @@ class Instance:
     def __post_init__(self):
         s = self.scenario
         devices = np.asarray(self.devices, dtype=float)
-        labels = np.asarray(self.cluster_of_device, dtype=np.int64)
-        starts = np.asarray(self.start_cells, dtype=np.int64).reshape(-1, 2)
+        labels = _indices(self.cluster_of_device, "cluster_of_device")
+        starts = _indices(self.start_cells, "start_cells").reshape(-1, 2)
         if devices.shape != (s.devices, 2) or not np.isfinite(devices).all():
             raise ScenarioError("devices", f"need {s.devices} finite [x, y] positions")
         if labels.shape != (s.devices,):
@@ -180,6 +180,11 @@ class Instance:
         ]
         if missing:
             raise InstanceFileError(f"{path}: missing field(s) {', '.join(missing)}")
+        seed = data.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+            raise InstanceFileError(
+                f"{path}: field 'seed' must be an integer or null, got {seed!r}"
+            )
         if not isinstance(data["scenario"], dict):
             raise InstanceFileError(f"{path}: field 'scenario' must be an object")
         try:
@@ -187,13 +192,20 @@ class Instance:
                 scenario=Scenario.from_dict(data["scenario"]),
                 seed=data.get("seed"),
                 devices=np.asarray(data["devices"], dtype=float),
-                cluster_of_device=np.asarray(data["cluster_of_device"], dtype=np.int64),
-                start_cells=np.asarray(data["start_cells"], dtype=np.int64),
+                cluster_of_device=data["cluster_of_device"],
+                start_cells=data["start_cells"],
             )
         except ScenarioError as exc:
             raise InstanceFileError(f"{path}: {exc}") from None
         except (TypeError, ValueError) as exc:
             raise InstanceFileError(f"{path}: malformed arrays ({exc})") from None
+
+
+def _indices(value, name: str) -> np.ndarray:
+    try:
+        return integer_array(value, name)
+    except ValueError as exc:
+        raise ScenarioError(name, str(exc)) from None
 
 
 def make_instance(scenario: Scenario | None = None, seed: int = 0) -> Instance:

@@ -13,9 +13,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import InstanceFileError
 
-__all__ = ["write_json_atomic", "read_versioned_json", "atomic_write_bytes"]
+__all__ = ["write_json_atomic", "read_versioned_json", "atomic_write_bytes", "integer_array"]
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -62,3 +64,25 @@ def read_versioned_json(path: str | Path, fmt: str, versions: tuple[int, ...]) -
             f"{path}: field 'version' is {data.get('version')!r}; this aoi-opt reads {list(versions)}"
         )
     return data
+
+
+def integer_array(value, name: str) -> np.ndarray:
+    """``value`` as an int64 array, refusing non-integral numbers instead of truncating them.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, if any entry is not a whole number.
+    """
+    arr = np.asarray(value)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.bool_)
+    ):
+        try:
+            as_float = arr.astype(float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must hold integers") from None
+        if not np.all(np.isfinite(as_float)) or np.any(as_float != np.round(as_float)):
+            raise ValueError(f"{name} must hold whole numbers, got a fractional value")
+        arr = as_float
+    return arr.astype(np.int64)

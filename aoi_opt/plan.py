@@ -19,7 +19,7 @@ import numpy as np
 from .errors import IllegalPlanError, InstanceFileError
 from .geometry import MOVE_NAMES, N_MOVES
 from .instance import Instance
-from .io import read_versioned_json, write_json_atomic
+from .io import integer_array, read_versioned_json, write_json_atomic
 from .simulator import SwarmSimulator
 
 __all__ = ["Plan", "PlanScore", "evaluate_plan", "PLAN_FORMAT", "PLAN_VERSION"]
@@ -50,8 +50,8 @@ class Plan:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        moves = np.asarray(self.moves, dtype=np.int64)
-        clusters = np.asarray(self.clusters, dtype=np.int64)
+        moves = integer_array(self.moves, "moves")
+        clusters = integer_array(self.clusters, "clusters")
         if moves.ndim != 2 or moves.shape != clusters.shape:
             raise ValueError(
                 f"moves and clusters must both have shape (T, U); got {moves.shape}, {clusters.shape}"
@@ -89,7 +89,7 @@ class Plan:
             moves = [[MOVE_NAMES.index(m) for m in row] for row in data["moves"]]
             return cls(
                 moves=np.array(moves, dtype=np.int64).reshape(len(moves), -1),
-                clusters=np.array(data["clusters"], dtype=np.int64),
+                clusters=data["clusters"],
                 instance_digest=data.get("instance_digest"),
                 meta=dict(data.get("meta") or {}),
             )

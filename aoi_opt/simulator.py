@@ -26,6 +26,7 @@ import numpy as np
 
 from .geometry import N_MOVES
 from .instance import Instance
+from .io import integer_array
 
 __all__ = ["SwarmState", "StepResult", "SwarmSimulator"]
 
@@ -155,8 +156,8 @@ class SwarmSimulator:
         clusters : array of int, shape (B, U)
             Cluster indices in ``[0, C)``.
         """
-        moves = np.asarray(moves, dtype=np.int64)
-        clusters = np.asarray(clusters, dtype=np.int64)
+        moves = integer_array(moves, "moves")
+        clusters = integer_array(clusters, "clusters")
         shape = state.cells.shape
         if moves.shape != shape or clusters.shape != shape:
             raise ValueError(f"moves and clusters must have shape {shape}")
