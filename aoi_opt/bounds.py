@@ -110,7 +110,7 @@ from scipy.sparse.csgraph import shortest_path
 
 from .errors import AoiOptError
 from .instance import Instance
-from .references import OPTIMAL, ReferenceResult
+from .references import BOUND, ReferenceResult
 
 __all__ = ["power_floors", "lagrangian", "scheduling_bound", "counting_bound"]
 
@@ -294,8 +294,7 @@ def scheduling_bound(
     Returns
     -------
     ReferenceResult
-        ``method="bound"``, ``status="optimal"`` (the multipliers were computed; the
-        value is a bound, not a plan), ``bound`` = ``L(lambda)`` (mean per frame, the unit of
+        ``method="bound"``, ``status="bound"`` (a bound, not a plan), ``bound`` = ``L(lambda)`` (mean per frame, the unit of
         P1), ``objective`` and ``plan`` None. ``extra`` holds ``lp_value`` (None without LP),
         ``dual_gap`` (LP value minus reported bound), ``multiplier_method`` and
         ``multipliers`` (list of T floats, summed-objective units).
@@ -325,7 +324,7 @@ def scheduling_bound(
         value, _ = _lagrangian(s, w, q, pmin, lam)
     return ReferenceResult(
         method="bound",
-        status=OPTIMAL,  # references.STATUSES has no "bound" status yet
+        status=BOUND,
         objective=None,
         bound=float(value),
         gap=None,

@@ -19,6 +19,8 @@ __all__ = [
     "OPTIMAL",
     "TIME_LIMIT",
     "TIME_LIMIT_NO_SOLUTION",
+    "FEASIBLE",
+    "BOUND",
     "INFEASIBLE",
     "SOLVER_ERROR",
     "STATUSES",
@@ -31,11 +33,15 @@ OPTIMAL = "optimal"
 TIME_LIMIT = "time_limit"
 #: The time limit was hit before any plan was found: no plan, no objective.
 TIME_LIMIT_NO_SOLUTION = "time_limit_no_solution"
+#: A planner's plan, scored exactly, with no claim of optimality.
+FEASIBLE = "feasible"
+#: A lower bound only: no plan, no objective.
+BOUND = "bound"
 #: The model has no feasible point (P1 itself is always feasible: this signals a bug).
 INFEASIBLE = "infeasible"
 #: The solver stopped for another reason; nothing it returned is trusted.
 SOLVER_ERROR = "solver_error"
-STATUSES = (OPTIMAL, TIME_LIMIT, TIME_LIMIT_NO_SOLUTION, INFEASIBLE, SOLVER_ERROR)
+STATUSES = (OPTIMAL, TIME_LIMIT, TIME_LIMIT_NO_SOLUTION, FEASIBLE, BOUND, INFEASIBLE, SOLVER_ERROR)
 
 
 def relative_gap(objective: float | None, bound: float | None) -> float | None:

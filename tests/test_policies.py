@@ -37,11 +37,19 @@ def test_registry_lists_the_baselines():
         make_policy("no-such-policy", make_instance(CHECK_SCENARIOS["tiny"], seed=0))
 
 
+# Options that keep slow planners quick in the conformance run; their full-size behaviour is
+# measured by the benchmarks. The receding-horizon MILP is skipped at paper scale here.
+FAST_OPTIONS = {"mpc": {"window": 2, "time_limit": 2.0}}
+SLOW_AT = {("mpc", "paper")}
+
+
 @pytest.mark.parametrize("scenario", sorted(CHECK_SCENARIOS))
 @pytest.mark.parametrize("name", policy_names())
 def test_check_policy(name, scenario):
+    if (name, scenario) in SLOW_AT:
+        pytest.skip(f"{name} on {scenario} is measured by the benchmarks, not the suite")
     instance = make_instance(CHECK_SCENARIOS[scenario], seed=1)
-    policy = make_policy(name, instance)
+    policy = make_policy(name, instance, **FAST_OPTIONS.get(name, {}))
     # Registry and code agree on the name.
     assert policy.name == name
     check_policy(policy, instance)

@@ -1,0 +1,885 @@
+"""Exact mixed-integer linear model of P1, solved by HiGHS, and its LP relaxation.
+
+The model (every variable indexed by the frame ``t = 1..T`` of the decision it takes):
+
+- **Movement as an aggregated integer flow.** UAVs are interchangeable in P1, so instead of
+  one binary path per UAV the model has ``n[t, e]`` in ``{0..U}``, the number of UAVs that
+  take the legal move ``e = (cell -> cell')`` at frame t, on the time-expanded graph of the
+  allowed cells (no-fly cells and off-grid moves do not exist; hover is an edge). The
+  source is the number of UAVs in each start cell. This removes the ``U!`` permutations
+  of identical UAVs from the branch and bound.
+- **Services.** ``y[t, c, k]`` in ``{0..U}`` UAVs in cell c serve cluster k at frame t; every
+  UAV serves exactly one cluster, ``sum_k y[t, c, k] = occupancy of c at t``, and pays
+  ``service_power[c, k]``: the power term is linear without big-M.
+- **Ages as a flow over age states.** For each cluster, ``q[t, k, a]`` (age a at t-1,
+  served at t) and ``r[t, k, a]`` (age a at t-1, not served) carry one unit of flow along
+  the age chain: served -> 1, unserved -> ``min(a + 1, A_max)``. This is exact under the
+  cap, and for a fixed service schedule its LP is integral (a network); the LP gap of the
+  whole model (2.5-2.8% on the benchmark suite) lies in the power term, where the LP can
+  split a UAV into fractions that each hover by one cluster. Age states that cannot occur at frame t (from the
+  initial age ``a_0``: ``{1..min(t, A_max)}`` and ``min(a_0 + t, A_max)``) are pruned.
+- **Serving resets.** The binary ``s[t, k] = sum_a q[t, k, a]`` satisfies
+  ``s <= sum_c y[t, c, k] <= U s``: a cluster is reset exactly when some UAV serves it,
+  at every feasible point (not only at the optimum). Once ``s`` is integral so are ``q``
+  and ``r``; they are declared binary all the same, which HiGHS proves faster.
+- **Objective.** ``(1/T) sum_t [sum_k w_k age_k(t) + (zeta/D) sum_{c,k} P[c, k] y[t, c, k]]``,
+  with ``age_k(t) = sum_a (q[t, k, a] + min(a + 1, A_max) r[t, k, a])``.
+
+The model is assembled as sparse matrices (:class:`MilpModel`), which :func:`build` wraps in
+a cvxpy problem with one vector variable and :func:`solve_milp` passes to HiGHS directly
+(``backend="highs"``, the default: warm starts, node counts, no canonicalisation) or through
+cvxpy (``backend="cvxpy"``). Both report the dual bound with the objective's constant
+added, and a time limit hit before any incumbent returns no plan. The plan decoded from the
+solution is replayed in the simulator; its score is the objective reported.
+
+Complexity: about ``T (|E| + n_cells C + 2 C A_max)`` variables, ``|E|`` the legal moves
+between allowed cells; the branch and bound is exponential in the worst case.
+
+Examples
+--------
+>>> from aoi_opt import Scenario, make_instance
+>>> inst = make_instance(Scenario.preset("tiny", horizon=3), seed=0)
+>>> res = solve_milp(inst)
+>>> res.status, round(res.gap, 9)
+('optimal', 0.0)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .errors import AoiOptError
+from .geometry import N_MOVES
+from .instance import Instance
+from .plan import Plan, evaluate_plan
+from .references import (
+    INFEASIBLE,
+    OPTIMAL,
+    SOLVER_ERROR,
+    TIME_LIMIT,
+    TIME_LIMIT_NO_SOLUTION,
+    ReferenceResult,
+    relative_gap,
+)
+
+__all__ = [
+    "MAX_VARIABLES",
+    "MilpModel",
+    "MilpVariables",
+    "estimate_size",
+    "build_model",
+    "build",
+    "decode",
+    "decode_values",
+    "encode_plan",
+    "solve_milp",
+    "solve_lp_relaxation",
+]
+
+#: Default size limit (estimated variables) above which :func:`solve_milp` refuses.
+MAX_VARIABLES = 60_000
+#: Default size limit of :func:`solve_lp_relaxation` (a plain LP scales further).
+MAX_LP_VARIABLES = 600_000
+#: Tolerance for reading an integer variable from a solver's floating-point solution.
+INT_TOL = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class MilpModel:
+    """``min c @ x + offset`` s.t. ``row_lo <= A x <= row_hi``, ``col_lo <= x <= col_hi``,
+    ``x[integer]`` integer.
+
+    Attributes
+    ----------
+    c : ndarray, shape (n,)
+    offset : float
+        Constant of the objective (P1 unit).
+    A : scipy.sparse.csr_matrix, shape (m, n)
+    row_lo, row_hi : ndarray, shape (m,)
+    col_lo, col_hi : ndarray, shape (n,)
+    integer : ndarray of bool, shape (n,)
+    blocks : dict of str to slice
+        Column range of each variable block: ``n``, ``y``, ``s``, ``q``, ``r``.
+    n_index : ndarray of int64, shape (T + 1, n_cells, 5)
+        Column of ``n[t, cell, move]`` (-1 where the edge does not exist); row 0 unused.
+    y_index : ndarray of int64, shape (T + 1, n_cells, C)
+        Column of ``y[t, cell, k]`` (-1 where the cell is unreachable at t).
+    s_index : ndarray of int64, shape (T + 1, C)
+    q_index, r_index : ndarray of int64, shape (T + 1, C, A_max + 1)
+        Column of ``q[t, k, a]``, ``r[t, k, a]`` (-1 for pruned ages); ``a`` is the age at t-1.
+    start_cells : ndarray of int64, shape (U,)
+        Flat cell of each UAV at t = 0.
+    ages0 : ndarray of int64, shape (C,)
+        Age of each cluster at t = 0.
+    horizon : int
+        Frames T of the model.
+    full : bool
+        Whether the model is the instance's own P1 (its start, ages and horizon).
+    relaxed : bool
+        Whether integrality was dropped.
+    """
+
+    c: np.ndarray
+    offset: float
+    A: sp.csr_matrix
+    row_lo: np.ndarray
+    row_hi: np.ndarray
+    col_lo: np.ndarray
+    col_hi: np.ndarray
+    integer: np.ndarray
+    blocks: dict
+    n_index: np.ndarray
+    y_index: np.ndarray
+    s_index: np.ndarray
+    q_index: np.ndarray
+    r_index: np.ndarray
+    start_cells: np.ndarray
+    ages0: np.ndarray
+    horizon: int
+    full: bool
+    relaxed: bool
+
+    @property
+    def n_vars(self) -> int:
+        return self.c.size
+
+    @property
+    def n_rows(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n_integer(self) -> int:
+        return int(self.integer.sum())
+
+    def objective_of(self, x: np.ndarray) -> float:
+        """Model objective ``c @ x + offset`` of a point."""
+        return float(self.c @ x + self.offset)
+
+    def violation(self, x: np.ndarray) -> float:
+        """Largest violation of a bound, a row or integrality at ``x`` (0 if feasible)."""
+        ax = self.A @ x
+        parts = [
+            np.maximum(self.row_lo - ax, 0),
+            np.maximum(ax - self.row_hi, 0),
+            np.maximum(self.col_lo - x, 0),
+            np.maximum(x - self.col_hi, 0),
+        ]
+        if not self.relaxed:
+            xi = x[self.integer]
+            parts.append(np.abs(xi - np.round(xi)))
+        return float(max((p.max() if p.size else 0.0) for p in parts))
+
+
+@dataclass(frozen=True, eq=False)
+class MilpVariables:
+    """The cvxpy side of a model: one vector variable ``x`` and views of its blocks.
+
+    ``variables["y"]`` is the cvxpy expression of block ``y`` (see :attr:`MilpModel.blocks`).
+    """
+
+    x: object
+    model: MilpModel
+
+    def __getitem__(self, name: str):
+        return self.x[self.model.blocks[name]]
+
+
+# ---------------------------------------------------------------------- size and data
+def _check_window(instance: Instance, start_cells, ages0, horizon):
+    s = instance.scenario
+    grid = instance.grid
+    cells = np.asarray(instance.start_flat if start_cells is None else start_cells, dtype=np.int64)
+    if cells.shape != (s.uavs,):
+        raise AoiOptError(f"start_cells: need {s.uavs} flat cells, got shape {cells.shape}")
+    if cells.min() < 0 or cells.max() >= grid.n_cells or not grid.allowed[cells].all():
+        raise AoiOptError(f"start_cells: every cell must be an allowed cell in [0, {grid.n_cells})")
+    ages = np.full(s.n_clusters, s.a_init) if ages0 is None else ages0
+    ages = np.asarray(ages, dtype=np.int64)
+    if ages.shape != (s.n_clusters,) or ages.min() < 1 or ages.max() > s.a_max:
+        raise AoiOptError(f"ages0: need {s.n_clusters} ages in [1, a_max = {s.a_max}]")
+    horizon = s.horizon if horizon is None else int(horizon)
+    if horizon < 1:
+        raise AoiOptError(f"horizon: got {horizon}; must be >= 1")
+    full = (
+        horizon == s.horizon
+        and np.array_equal(cells, instance.start_flat)
+        and bool((ages == s.a_init).all())
+    )
+    return cells, ages, horizon, full
+
+
+def _reach_times(grid, start_cells) -> np.ndarray:
+    """Fewest frames to reach each cell from the nearest start cell (large if never)."""
+    far = np.iinfo(np.int64).max // 4
+    dist = np.full(grid.n_cells, far, dtype=np.int64)
+    queue = deque()
+    for c in np.unique(start_cells):
+        dist[c] = 0
+        queue.append(int(c))
+    while queue:
+        c = queue.popleft()
+        for nxt in grid.next_cell[c][grid.legal[c]]:
+            if dist[nxt] == far:
+                dist[nxt] = dist[c] + 1
+                queue.append(int(nxt))
+    return dist
+
+
+def estimate_size(instance: Instance, horizon: int | None = None) -> int:
+    """Upper estimate of the number of model variables of ``instance`` (before pruning)."""
+    s = instance.scenario
+    grid = instance.grid
+    horizon = s.horizon if horizon is None else horizon
+    n_edges = int(grid.legal[grid.allowed].sum())
+    n_free = int(grid.allowed.sum())
+    return horizon * (n_edges + n_free * s.n_clusters + s.n_clusters * (2 * s.a_max + 1))
+
+
+# ---------------------------------------------------------------------- build
+def build_model(
+    instance: Instance,
+    relax: bool = False,
+    start_cells: np.ndarray | None = None,
+    ages0: np.ndarray | None = None,
+    horizon: int | None = None,
+    binary_ages: bool = True,
+) -> MilpModel:
+    """Assemble the sparse model of P1 (or of a window of it, for receding-horizon use).
+
+    Parameters
+    ----------
+    instance : Instance
+    relax : bool
+        Drop integrality (the LP relaxation).
+    start_cells : array of int, shape (U,), optional
+        Flat cell of each UAV at the window's start (default: the instance's start cells).
+    ages0 : array of int, shape (C,), optional
+        Cluster ages at the window's start, in ``[1, A_max]`` (default: ``a_init``).
+    horizon : int, optional
+        Frames in the window (default: the scenario's T).
+    binary_ages : bool
+        Declare the age transitions ``q, r`` binary too. They are integral anyway once the
+        services ``s`` are, but HiGHS proves optimality faster with them declared (on the
+        ``small`` preset, 2.4 s instead of 3.4 s at T = 12 and 5.4 s instead of 20 s at
+        T = 20, on a shared 2-core machine). Without it only ``n``, ``y``, ``s`` are integer.
+    """
+    s = instance.scenario
+    grid = instance.grid
+    cells0, ages0, T, full = _check_window(instance, start_cells, ages0, horizon)
+    U, C, A = s.uavs, s.n_clusters, s.a_max
+    n_cells = grid.n_cells
+    w = instance.cluster_weights
+    power = instance.service_power * (s.zeta / s.devices)  # (n_cells, C): cost of one service
+
+    # ---- data: legal edges, the frame each cell becomes reachable, reachable ages
+    reach = _reach_times(grid, cells0)
+    src_all, mv_all = np.nonzero(grid.legal & grid.allowed[:, None])
+    # age_ok[t, k, a]: age a possible at frame t (after its update), t = 0..T
+    tt = np.arange(T + 1)[:, None, None]
+    aa = np.arange(A + 1)[None, None, :]
+    never = np.minimum(ages0[None, :, None] + tt, A)
+    age_ok = ((aa >= 1) & (aa <= np.minimum(tt, A))) | (aa == never)
+
+    # ---- variables: columns of each block
+    col = 0
+    n_index = np.full((T + 1, n_cells, N_MOVES), -1, dtype=np.int64)
+    for t in range(1, T + 1):  # edges leaving cells reachable at t - 1
+        keep = reach[src_all] <= t - 1
+        n_index[t, src_all[keep], mv_all[keep]] = col + np.arange(keep.sum())
+        col += int(keep.sum())
+    n_block = slice(0, col)
+    y_index = np.full((T + 1, n_cells, C), -1, dtype=np.int64)
+    ty, cy = np.nonzero(
+        (np.arange(T + 1)[:, None] >= reach[None, :]) & (np.arange(T + 1) >= 1)[:, None]
+    )
+    y_index[ty, cy, :] = col + np.arange(ty.size * C).reshape(ty.size, C)
+    y_block = slice(col, col + ty.size * C)
+    col = y_block.stop
+    s_index = np.full((T + 1, C), -1, dtype=np.int64)
+    s_index[1:] = col + np.arange(T * C).reshape(T, C)
+    s_block = slice(col, col + T * C)
+    col = s_block.stop
+    # q[t, k, a], r[t, k, a] exist for ages a possible at t - 1
+    tq, kq, aq = np.nonzero(age_ok[:-1])
+    tq = tq + 1
+    q_index = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
+    r_index = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
+    q_index[tq, kq, aq] = col + np.arange(tq.size)
+    q_block = slice(col, col + tq.size)
+    col = q_block.stop
+    r_index[tq, kq, aq] = col + np.arange(tq.size)
+    r_block = slice(col, col + tq.size)
+    n_vars = r_block.stop
+
+    # per-column index tables of the n and y blocks
+    tn, srcn, mvn = np.nonzero(n_index >= 0)
+    order = np.argsort(n_index[tn, srcn, mvn])
+    tn, srcn, mvn = tn[order], srcn[order], mvn[order]
+    dstn = grid.next_cell[srcn, mvn]
+    ty3, cy3, ky3 = np.nonzero(y_index >= 0)
+    order = np.argsort(y_index[ty3, cy3, ky3])
+    ty3, cy3, ky3 = ty3[order], cy3[order], ky3[order]
+    jn = np.arange(n_block.start, n_block.stop)
+    jy = np.arange(y_block.start, y_block.stop)
+    jq = np.arange(q_block.start, q_block.stop)
+    jr = np.arange(r_block.start, r_block.stop)
+
+    rows, cols, vals, lo, hi = [], [], [], [], []
+    n_rows = 0
+
+    def add_rows(count, lower, upper):
+        nonlocal n_rows
+        lo.append(np.broadcast_to(np.asarray(lower, dtype=float), (count,)))
+        hi.append(np.broadcast_to(np.asarray(upper, dtype=float), (count,)))
+        first = n_rows
+        n_rows += count
+        return first
+
+    def put(r, c, v):
+        rows.append(np.asarray(r, dtype=np.int64))
+        cols.append(np.asarray(c, dtype=np.int64))
+        vals.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
+
+    # ---- constraints
+    # (1) Flow conservation: UAVs leaving cell c at frame t+1 = UAVs that arrived at t
+    #     (at t = 0: the UAVs that start there), for every cell reachable at t, t = 0..T-1.
+    flow_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
+    tf, cf = np.nonzero(np.arange(T)[:, None] >= reach[None, :])
+    supply = np.where(tf == 0, np.bincount(cells0, minlength=n_cells)[cf], 0)
+    first = add_rows(tf.size, supply, supply)
+    flow_row[tf, cf] = first + np.arange(tf.size)
+    put(flow_row[tn - 1, srcn], jn, 1.0)
+    arrive = tn <= T - 1
+    put(flow_row[tn[arrive], dstn[arrive]], jn[arrive], -1.0)
+    # (2) Services: the UAVs in cell c at frame t serve one cluster each.
+    serve_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
+    first = add_rows(ty.size, 0.0, 0.0)
+    serve_row[ty, cy] = first + np.arange(ty.size)
+    put(serve_row[ty3, cy3], jy, 1.0)
+    put(serve_row[tn, dstn], jn, -1.0)
+    # (3) A cluster is reset iff some UAV serves it: s <= sum_c y <= U s.
+    ts, ks = np.nonzero(s_index >= 0)
+    jsv = s_index[ts, ks]
+    first = add_rows(ts.size, -np.inf, 0.0)  # s - sum_c y <= 0
+    put(first + np.arange(ts.size), jsv, 1.0)
+    put(first + (ty3 - 1) * C + ky3, jy, -1.0)
+    first = add_rows(ts.size, 0.0, np.inf)  # U s - sum_c y >= 0
+    put(first + np.arange(ts.size), jsv, float(U))
+    put(first + (ty3 - 1) * C + ky3, jy, -1.0)
+    # (4) s is the flow of served transitions: s[t, k] = sum_a q[t, k, a].
+    first = add_rows(ts.size, 0.0, 0.0)
+    put(first + np.arange(ts.size), jsv, 1.0)
+    put(first + (tq - 1) * C + kq, jq, -1.0)
+    # (5) Age flow: the unit of age a at t-1 leaves by q[t, k, a] + r[t, k, a]; it arrived at
+    #     t-1 by a service (a = 1) or an unserved transition (min(a' + 1, A) = a); at t = 1
+    #     it is the initial age.
+    age_row = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
+    rhs = (tq == 1).astype(float)
+    first = add_rows(tq.size, rhs, rhs)
+    age_row[tq, kq, aq] = first + np.arange(tq.size)
+    put(age_row[tq, kq, aq], jq, 1.0)
+    put(age_row[tq, kq, aq], jr, 1.0)
+    inner = tq <= T - 1
+    put(age_row[tq[inner] + 1, kq[inner], 1], jq[inner], -1.0)
+    put(age_row[tq[inner] + 1, kq[inner], np.minimum(aq[inner] + 1, A)], jr[inner], -1.0)
+
+    rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
+    if (rows_a < 0).any():  # pragma: no cover - a pruning bug, never an input error
+        raise RuntimeError("internal error: a constraint refers to a pruned row")
+    A_mat = sp.csr_matrix((np.concatenate(vals), (rows_a, cols_a)), shape=(n_rows, n_vars))
+    row_lo, row_hi = np.concatenate(lo), np.concatenate(hi)
+    # Equality rows first, then the inequalities (the order cvxpy hands HiGHS): the branch
+    # and bound is sensitive to row order, and this one proved faster on the benchmark.
+    order = np.argsort(row_lo != row_hi, kind="stable")
+    A_mat, row_lo, row_hi = A_mat[order], row_lo[order], row_hi[order]
+
+    # ---- objective: mean over frames of AoI term + power term
+    c = np.zeros(n_vars)
+    c[y_block] = power[cy3, ky3] / T
+    c[q_block] = w[kq] * 1.0 / T
+    c[r_block] = w[kq] * np.minimum(aq + 1, A) / T
+
+    # ---- bounds and integrality
+    col_lo = np.zeros(n_vars)
+    col_hi = np.ones(n_vars)
+    col_hi[n_block] = U
+    col_hi[y_block] = U
+    integer = np.zeros(n_vars, dtype=bool)
+    if not relax:
+        integer[n_block] = integer[y_block] = integer[s_block] = True
+        if binary_ages:
+            integer[q_block] = integer[r_block] = True
+    return MilpModel(
+        c=c,
+        offset=0.0,
+        A=A_mat,
+        row_lo=row_lo,
+        row_hi=row_hi,
+        col_lo=col_lo,
+        col_hi=col_hi,
+        integer=integer,
+        blocks={"n": n_block, "y": y_block, "s": s_block, "q": q_block, "r": r_block},
+        n_index=n_index,
+        y_index=y_index,
+        s_index=s_index,
+        q_index=q_index,
+        r_index=r_index,
+        start_cells=cells0,
+        ages0=ages0,
+        horizon=T,
+        full=full,
+        relaxed=relax,
+    )
+
+
+def build(instance: Instance, relax: bool = False, **window):
+    """The model of P1 as a cvxpy problem: ``(problem, variables)``.
+
+    One vector variable ``x`` (name ``"x"``) carries every block; ``variables["n"]`` etc.
+    are views of it (:class:`MilpVariables`). ``window`` takes the keyword arguments
+    ``start_cells``, ``ages0``, ``horizon`` of :func:`build_model`.
+    """
+    import cvxpy as cp
+
+    model = build_model(instance, relax=relax, **window)
+    kw = {"bounds": [model.col_lo, model.col_hi]}
+    int_idx = np.flatnonzero(model.integer)
+    if int_idx.size:
+        kw["integer"] = (int_idx,)  # index arrays, as np.unravel_index gives
+    x = cp.Variable(model.n_vars, name="x", **kw)
+    eq = model.row_lo == model.row_hi
+    constraints = []
+    if eq.any():
+        constraints.append(model.A[eq] @ x == model.row_lo[eq])  # equality rows
+    up = ~eq & np.isfinite(model.row_hi)
+    if up.any():
+        constraints.append(model.A[up] @ x <= model.row_hi[up])  # rows with an upper side
+    down = ~eq & np.isfinite(model.row_lo)
+    if down.any():
+        constraints.append(model.A[down] @ x >= model.row_lo[down])  # rows with a lower side
+    problem = cp.Problem(cp.Minimize(model.c @ x + model.offset), constraints)
+    return problem, MilpVariables(x, model)
+
+
+# ---------------------------------------------------------------------- encode / decode
+def _integral(values: np.ndarray, what: str) -> np.ndarray:
+    r = np.round(values)
+    if values.size and np.abs(values - r).max() > INT_TOL:
+        raise ValueError(f"{what} is not integral (off by {np.abs(values - r).max():.2e})")
+    return r.astype(np.int64)
+
+
+def decode_values(instance: Instance, model: MilpModel, x: np.ndarray) -> Plan:
+    """Turn a solution vector of ``model`` into a plan of ``model.horizon`` frames.
+
+    The integer flow is split into U paths frame by frame (any split is valid since UAVs
+    are interchangeable); the UAVs in a cell then take the clusters that ``y`` counts there.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` is not an integral, consistent point of the model.
+    """
+    grid = instance.grid
+    x = np.asarray(x, dtype=float)
+    if x.shape != (model.n_vars,):
+        raise ValueError(f"solution has shape {x.shape}, the model needs ({model.n_vars},)")
+    U = model.start_cells.size
+    T = model.horizon
+    n_val = np.zeros(model.n_index.shape, dtype=np.int64)
+    ok = model.n_index >= 0
+    n_val[ok] = _integral(x[model.n_index[ok]], "the movement flow n")
+    y_val = np.zeros(model.y_index.shape, dtype=np.int64)
+    ok = model.y_index >= 0
+    y_val[ok] = _integral(x[model.y_index[ok]], "the services y")
+    cells = model.start_cells.copy()
+    moves = np.empty((T, U), dtype=np.int64)
+    clusters = np.empty((T, U), dtype=np.int64)
+    for t in range(1, T + 1):
+        for u in range(U):  # each UAV takes one unit of flow leaving its cell
+            options = np.flatnonzero(n_val[t, cells[u]] > 0)
+            if options.size == 0:
+                raise ValueError(f"flow at frame {t} leaves cell {cells[u]} with no UAV left")
+            m = int(options[0])
+            n_val[t, cells[u], m] -= 1
+            moves[t - 1, u] = m
+        if n_val[t].any():
+            raise ValueError(f"flow at frame {t} moves more UAVs than there are")
+        cells = grid.next_cell[cells, moves[t - 1]]
+        for u in range(U):  # each UAV takes one service counted in its new cell
+            options = np.flatnonzero(y_val[t, cells[u]] > 0)
+            if options.size == 0:
+                raise ValueError(f"services at frame {t} in cell {cells[u]} fall short")
+            k = int(options[0])
+            y_val[t, cells[u], k] -= 1
+            clusters[t - 1, u] = k
+        if y_val[t].any():
+            raise ValueError(f"services at frame {t} exceed the UAVs in their cells")
+    meta = {"method": "milp", "horizon": T}
+    digest = instance.digest if model.full else None
+    return Plan(moves, clusters, instance_digest=digest, meta=meta)
+
+
+def decode(instance: Instance, variables: MilpVariables, values: np.ndarray | None = None) -> Plan:
+    """Plan of a solved cvxpy model (``values`` default: ``variables.x.value``)."""
+    x = variables.x.value if values is None else values
+    if x is None:
+        raise ValueError("the model has no solution values to decode")
+    return decode_values(instance, variables.model, np.asarray(x).ravel())
+
+
+def encode_plan(instance: Instance, model: MilpModel, plan: Plan) -> np.ndarray:
+    """The model point of a legal plan (the inverse of :func:`decode_values`).
+
+    Used to warm-start HiGHS and, in the tests, to check that the model scores a plan as
+    the simulator does.
+    """
+    grid = instance.grid
+    T, U = model.horizon, model.start_cells.size
+    if plan.moves.shape != (T, U):
+        raise AoiOptError(f"plan has shape {plan.moves.shape}; the model needs ({T}, {U})")
+    A = instance.scenario.a_max
+    x = np.zeros(model.n_vars)
+    cells = model.start_cells.copy()
+    ages = model.ages0.copy()
+    for t in range(1, T + 1):
+        m, k = plan.moves[t - 1], plan.clusters[t - 1]
+        if not grid.legal[cells, m].all():
+            u = int(np.flatnonzero(~grid.legal[cells, m])[0])
+            raise AoiOptError(f"plan frame {t - 1}, UAV {u}: illegal move")
+        np.add.at(x, model.n_index[t, cells, m], 1.0)
+        cells = grid.next_cell[cells, m]
+        np.add.at(x, model.y_index[t, cells, k], 1.0)
+        served = np.zeros(ages.size, dtype=bool)
+        served[k] = True
+        kk = np.arange(ages.size)
+        x[model.s_index[t]] = served
+        x[model.q_index[t, kk[served], ages[served]]] = 1.0
+        x[model.r_index[t, kk[~served], ages[~served]]] = 1.0
+        ages = np.where(served, 1, np.minimum(ages + 1, A))
+    return x
+
+
+# ---------------------------------------------------------------------- solve
+def _refuse(instance: Instance, limit: int, what: str, horizon: int | None = None) -> None:
+    size = estimate_size(instance, horizon)
+    if size > limit:
+        raise AoiOptError(
+            f"instance too large for the exact {what}: about {size} variables (limit {limit});"
+            " use --method mpc (receding-horizon planner) or a lower bound (--method bound),"
+            " or raise max_variables"
+        )
+
+
+def _highs(model: MilpModel, options: dict, verbose: bool):
+    import highspy
+
+    # highspy.Highs (the public subclass) prints a banner on C stdout when it is built,
+    # before output_flag can be set; its base class does not, and has the same methods.
+    core = getattr(getattr(highspy, "_core", None), "_Highs", None)
+    h = core() if core is not None and not verbose else highspy.Highs()
+    h.setOptionValue("output_flag", bool(verbose))
+    for name, value in options.items():
+        if h.setOptionValue(name, value) == highspy.HighsStatus.kError:
+            raise AoiOptError(f"HiGHS refused option {name} = {value!r}")
+    lp = highspy.HighsLp()
+    lp.num_col_ = model.n_vars
+    lp.num_row_ = model.n_rows
+    lp.col_cost_ = model.c
+    lp.offset_ = 0.0  # added by us, to the objective and to the bound alike
+    lp.col_lower_ = model.col_lo
+    lp.col_upper_ = model.col_hi
+    lp.row_lower_ = np.where(np.isfinite(model.row_lo), model.row_lo, -highspy.kHighsInf)
+    lp.row_upper_ = np.where(np.isfinite(model.row_hi), model.row_hi, highspy.kHighsInf)
+    A = model.A.tocsc()
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_ = A.indptr
+    lp.a_matrix_.index_ = A.indices
+    lp.a_matrix_.value_ = A.data
+    if model.integer.any():
+        lp.integrality_ = [
+            highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous
+            for i in model.integer
+        ]
+    h.passModel(lp)
+    return h
+
+
+def _reset_threads() -> None:
+    """Let the next HiGHS run start its thread pool anew.
+
+    HiGHS keeps one global scheduler per process, sized by the first run; a later run asking
+    for another ``threads`` fails (status kNotset) unless the scheduler is reset first.
+    """
+    import highspy
+
+    cls = getattr(getattr(highspy, "_core", None), "_Highs", highspy.Highs)
+    cls.resetGlobalScheduler(True)
+
+
+def _finish(
+    instance: Instance,
+    model: MilpModel,
+    method: str,
+    solver_status: str,
+    x: np.ndarray | None,
+    dual_bound: float | None,
+    nodes: int | None,
+    t0: float,
+    extra: dict,
+) -> ReferenceResult:
+    """Common end of both backends: decode, replay, and report only what is proven."""
+    extra = {
+        "solver_status": solver_status,
+        "variables": model.n_vars,
+        "integer_variables": model.n_integer,
+        "rows": model.n_rows,
+        **extra,
+    }
+    plan = objective = None
+    if x is not None:
+        extra["model_objective"] = model.objective_of(x)
+        extra["max_violation"] = model.violation(x)
+        try:
+            plan = decode_values(instance, model, x)
+        except ValueError as exc:
+            extra["decode_error"] = str(exc)
+        else:
+            if model.full:
+                objective = evaluate_plan(instance, plan).objective
+                plan.meta.update(objective=objective, status=solver_status)
+                extra["replay_error"] = abs(objective - extra["model_objective"])
+                if extra["replay_error"] > 1e-6 * max(1.0, abs(objective)):  # pragma: no cover
+                    warnings.warn(
+                        f"internal error: the MILP scores its plan {extra['model_objective']!r},"
+                        f" the simulator {objective!r}; the replayed value is reported",
+                        RuntimeWarning,
+                        stacklevel=3,
+                    )
+            else:
+                objective = extra["model_objective"]
+    bound = None
+    if dual_bound is not None and math.isfinite(dual_bound):
+        bound = float(dual_bound) + model.offset
+        if objective is not None and bound > objective:  # solver tolerance, never a gap
+            extra["bound_clipped_by"] = bound - objective
+            bound = objective
+    if solver_status == "kOptimal":
+        status = OPTIMAL if plan is not None else SOLVER_ERROR
+    elif solver_status == "kInfeasible":
+        status = INFEASIBLE
+    elif solver_status in (
+        "kTimeLimit",
+        "kIterationLimit",
+        "kSolutionLimit",
+        "kInterrupt",
+        "kObjectiveBound",
+        "kObjectiveTarget",
+    ):
+        status = TIME_LIMIT if plan is not None else TIME_LIMIT_NO_SOLUTION
+    else:
+        status = SOLVER_ERROR
+    if status == SOLVER_ERROR:
+        plan = objective = bound = None
+    return ReferenceResult(
+        method=method,
+        status=status,
+        objective=objective,
+        bound=bound,
+        gap=relative_gap(objective, bound),
+        plan=plan,
+        solve_time_s=time.perf_counter() - t0,
+        nodes=nodes,
+        extra=extra,
+    )
+
+
+def solve_milp(
+    instance: Instance,
+    time_limit: float | None = None,
+    rel_gap: float = 1e-9,
+    abs_gap: float = 1e-9,
+    threads: int = 1,
+    warm_start: Plan | None = None,
+    verbose: bool = False,
+    backend: str = "highs",
+    max_variables: int = MAX_VARIABLES,
+    **window,
+) -> ReferenceResult:
+    """Solve P1 exactly (to ``rel_gap`` / ``abs_gap``) with HiGHS.
+
+    Parameters
+    ----------
+    instance : Instance
+    time_limit : float, optional
+        Seconds of solver time; on hitting it the best plan so far (if any) is returned
+        with status ``"time_limit"``, or none with ``"time_limit_no_solution"``.
+    rel_gap, abs_gap : float
+        Stop when ``(objective - bound) <= rel_gap |objective|`` or ``<= abs_gap``. HiGHS's
+        own defaults (1e-4, 1e-6) are not "exact"; these are.
+    threads : int
+        HiGHS threads.
+    warm_start : Plan, optional
+        A legal plan handed to HiGHS as the first incumbent (``backend="highs"`` only).
+    verbose : bool
+        Print the solver log.
+    backend : {"highs", "cvxpy"}
+        Pass the sparse model to highspy directly, or go through :func:`build` and cvxpy.
+    max_variables : int
+        Refuse instances whose estimated model is larger.
+    **window
+        ``start_cells``, ``ages0``, ``horizon`` of :func:`build_model` (receding horizon);
+        the objective of a window result is the model's, not a replay.
+
+    Returns
+    -------
+    ReferenceResult
+        ``method="milp"``; ``nodes`` is the branch-and-bound node count.
+
+    Raises
+    ------
+    AoiOptError
+        If the instance is too large, an option is out of range, or the warm start is not a
+        legal plan of the instance.
+    """
+    t0 = time.perf_counter()
+    if backend not in ("highs", "cvxpy"):
+        raise AoiOptError(f"backend: got {backend!r}; allowed: 'highs', 'cvxpy'")
+    if time_limit is not None and not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    if not (rel_gap >= 0 and abs_gap >= 0):
+        raise AoiOptError("rel_gap and abs_gap must be >= 0")
+    if int(threads) < 1:
+        raise AoiOptError(f"threads: got {threads}; must be >= 1")
+    _refuse(instance, max_variables, "MILP", window.get("horizon"))
+    options = {"mip_rel_gap": float(rel_gap), "mip_abs_gap": float(abs_gap)}
+    options["threads"] = int(threads)
+    if time_limit is not None:
+        options["time_limit"] = float(time_limit)
+
+    if backend == "cvxpy":
+        if warm_start is not None:
+            raise AoiOptError("warm_start: only backend='highs' accepts a warm start plan")
+        return _solve_cvxpy(instance, options, verbose, t0, window)
+
+    model = build_model(instance, **window)
+    h = _highs(model, options, verbose)
+    extra = {"backend": "highs", "warm_start": warm_start is not None}
+    if warm_start is not None:
+        import highspy
+
+        x0 = encode_plan(instance, model, warm_start)
+        sol = highspy.HighsSolution()
+        sol.col_value = list(x0)
+        sol.value_valid = True
+        h.setSolution(sol)
+        extra["warm_start_objective"] = model.objective_of(x0)
+    _reset_threads()
+    t_solve = time.perf_counter()
+    h.run()
+    extra["solver_time_s"] = time.perf_counter() - t_solve
+    info = h.getInfo()
+    status_text = h.getModelStatus().name
+    has_x = info.primal_solution_status == 2  # kSolutionStatusFeasible
+    x = np.asarray(h.getSolution().col_value) if has_x else None
+    return _finish(
+        instance,
+        model,
+        "milp",
+        status_text,
+        x,
+        info.mip_dual_bound,
+        int(info.mip_node_count),
+        t0,
+        extra,
+    )
+
+
+def _solve_cvxpy(instance, options, verbose, t0, window) -> ReferenceResult:
+    import cvxpy as cp
+
+    problem, variables = build(instance, **window)
+    model = variables.model
+    # cvxpy's HIGHS interface passes these straight to highspy. On a time limit it warns
+    # "solution may be inaccurate"; the status handling below covers that case.
+    _reset_threads()
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+        problem.solve(solver=cp.HIGHS, verbose=verbose, **options)
+    info = problem.solver_stats.extra_stats
+    status_text = {
+        cp.OPTIMAL: "kOptimal",
+        cp.INFEASIBLE: "kInfeasible",
+        cp.USER_LIMIT: "kTimeLimit",
+    }.get(problem.status, str(problem.status))
+    # A time limit without an incumbent still comes back as USER_LIMIT with zeros in x:
+    # trust x only when HiGHS says its primal solution is feasible.
+    has_x = info is not None and info.primal_solution_status == 2
+    x = np.asarray(variables.x.value).ravel() if has_x and variables.x.value is not None else None
+    # HiGHS's dual bound leaves out the objective's constant; _finish adds model.offset.
+    bound = None if info is None else info.mip_dual_bound
+    nodes = None if info is None else int(info.mip_node_count)
+    return _finish(
+        instance,
+        model,
+        "milp",
+        status_text,
+        x,
+        bound,
+        nodes,
+        t0,
+        {"backend": "cvxpy"},
+    )
+
+
+def solve_lp_relaxation(
+    instance: Instance,
+    time_limit: float | None = None,
+    verbose: bool = False,
+    max_variables: int = MAX_LP_VARIABLES,
+    **window,
+) -> ReferenceResult:
+    """Lower bound on P1: the LP relaxation of the MILP, solved by HiGHS.
+
+    Returns a :class:`ReferenceResult` with ``method="lp"``, ``bound`` the LP optimum and no
+    plan (status ``"optimal"`` when the LP was solved to optimality).
+    """
+    t0 = time.perf_counter()
+    _refuse(instance, max_variables, "LP relaxation", window.get("horizon"))
+    model = build_model(instance, relax=True, **window)
+    options = {"threads": 1}
+    if time_limit is not None:
+        options["time_limit"] = float(time_limit)
+    h = _highs(model, options, verbose)
+    _reset_threads()
+    h.run()
+    status_text = h.getModelStatus().name
+    info = h.getInfo()
+    bound = info.objective_function_value if status_text == "kOptimal" else None
+    # An LP stopped early has no proven bound (a primal simplex value is an upper value).
+    status = {"kOptimal": OPTIMAL, "kInfeasible": INFEASIBLE}.get(
+        status_text, TIME_LIMIT_NO_SOLUTION if status_text == "kTimeLimit" else SOLVER_ERROR
+    )
+    return ReferenceResult(
+        method="lp",
+        status=status,
+        objective=None,
+        bound=None if bound is None else float(bound) + model.offset,
+        gap=None,
+        plan=None,
+        solve_time_s=time.perf_counter() - t0,
+        nodes=None,
+        extra={
+            "solver_status": status_text,
+            "variables": model.n_vars,
+            "rows": model.n_rows,
+            "iterations": int(info.simplex_iteration_count),
+        },
+    )

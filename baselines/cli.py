@@ -1,0 +1,98 @@
+"""``aoi-opt solve INSTANCE --method ...``: exact optima, lower bounds and planners on P1."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from aoi_opt.cli import Command, positive_int, print_json
+from aoi_opt.errors import AoiOptError
+from aoi_opt.instance import Instance
+
+from .solve import METHODS, solve
+
+__all__ = ["SOLVE"]
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _gap(text: str) -> float:
+    value = _positive_float(text) if text not in ("0", "0.0") else 0.0
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"a relative gap in [0, 1), got {text!r}")
+    return value
+
+
+def _arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("instance", help="instance file (aoi-opt instance --out FILE)")
+    p.add_argument("--method", choices=METHODS, required=True, help="reference or planner")
+    p.add_argument(
+        "--time-limit", type=_positive_float, metavar="S", help="seconds (milp, lp, mpc per window)"
+    )
+    p.add_argument(
+        "--gap", type=_gap, metavar="G", help="relative optimality gap (milp default 1e-9)"
+    )
+    p.add_argument("--threads", type=positive_int, default=1, help="HiGHS threads (default 1)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument(
+        "--plan-out", metavar="FILE", help="write the plan found (if any) as a plan file"
+    )
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.6g}"
+
+
+def _run(args: argparse.Namespace) -> int:
+    instance = Instance.load(args.instance)
+    if args.plan_out and args.method in ("lp", "bound"):
+        raise AoiOptError(f"--plan-out: method {args.method} proves a bound and has no plan")
+    result = solve(instance, args.method, args.time_limit, args.gap, args.threads)
+    if args.plan_out and result.plan is not None:
+        plan = result.plan
+        meta = {
+            **plan.meta,
+            "method": result.method,
+            "status": result.status,
+            "objective": result.objective,
+            "bound": result.bound,
+        }
+        type(plan)(plan.moves, plan.clusters, instance.digest, meta).save(args.plan_out)
+    if args.json:
+        print_json({**result.to_dict(), "instance_digest": instance.digest})
+    else:
+        rows = [
+            ("method", result.method),
+            ("status", result.status),
+            ("objective", _fmt(result.objective)),
+            ("bound", _fmt(result.bound)),
+            ("gap", "-" if result.gap is None else f"{100 * result.gap:.4g}%"),
+            ("nodes", "-" if result.nodes is None else str(result.nodes)),
+            ("time", f"{result.solve_time_s:.3f} s"),
+        ]
+        width = max(len(k) for k, _ in rows)
+        print("\n".join(f"{k:<{width}}  {v}" for k, v in rows))
+    if args.plan_out and result.plan is None:
+        print(
+            f"aoi-opt: no plan found ({result.status}); nothing written to {args.plan_out}",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+SOLVE = Command(
+    name="solve",
+    help="exact optimum (milp, dp), lower bound (lp, bound) or planner (greedy, graph, mpc)",
+    add_arguments=_arguments,
+    run=_run,
+)
