@@ -16,6 +16,7 @@ from aoi_opt import (
     evaluate_policy,
     make_instance,
 )
+from aoi_opt.bounds import counting_bound, scheduling_bound
 from aoi_opt.dp import solve_dp
 from aoi_opt.milp import (
     build,
@@ -37,7 +38,8 @@ from aoi_opt.registry import make_policy, policy_names
 
 TOL = 1e-6
 #: Planners whose objective must never beat the optimum (those registered are used).
-PLANNERS = ("round-robin", "random-walk", "greedy", "graph")
+PLANNERS = ("round-robin", "random-walk", "greedy", "graph", "mpc")
+PLANNER_OPTIONS = {"mpc": {"window": 2}}
 
 
 def random_tiny_scenario(seed: int) -> Scenario:
@@ -98,12 +100,19 @@ def test_milp_equals_dp_and_bounds_order(seed):
     assert milp.extra["model_objective"] == pytest.approx(milp.objective, abs=TOL)
     assert_honest(inst, milp)
     # every bound <= the optimum <= every planner's objective
-    for bound in (lp.bound, milp.bound, dp.bound):
+    for bound in (
+        lp.bound,
+        milp.bound,
+        dp.bound,
+        scheduling_bound(inst).bound,
+        counting_bound(inst),
+    ):
         assert bound <= dp.objective + 1e-9
     names = [n for n in PLANNERS if n in policy_names()]
     assert "round-robin" in names
     for name in names:
-        score = evaluate_policy(make_policy(name, inst), inst, episodes=4, batch_size=4, seed=seed)
+        policy = make_policy(name, inst, **PLANNER_OPTIONS.get(name, {}))
+        score = evaluate_policy(policy, inst, episodes=4, batch_size=4, seed=seed)
         assert score.objectives.min() >= dp.objective - 1e-9, name
 
 
