@@ -17,8 +17,12 @@ permitting). Cost: one MILP of about ``window / T`` of the full model's size per
 per policy object by (cells, ages, frame): a solve cut short by ``time_limit`` depends on
 wall-clock time, and the memo keeps the policy deterministic across its episodes.
 
+Each window solve is warm-started from the greedy planner's decisions over the same window
+from the same state (``warm_start=True``), so a solve cut short by its time limit is never
+worse than greedy over that window.
+
 Parameters: ``RecedingHorizon(instance, window=6, replan_every=1, time_limit=10.0,
-rel_gap=1e-6, threads=1)``.
+rel_gap=1e-6, threads=1, warm_start=True)``.
 """
 
 from __future__ import annotations
@@ -29,7 +33,11 @@ from aoi_opt.errors import AoiOptError
 from aoi_opt.geometry import HOVER
 from aoi_opt.instance import Instance
 from aoi_opt.milp import solve_milp
+from aoi_opt.plan import Plan
 from aoi_opt.policy import BasePolicy
+from aoi_opt.simulator import SwarmState
+
+from .greedy import GreedyPlanner
 
 __all__ = ["RecedingHorizon"]
 
@@ -50,6 +58,8 @@ class RecedingHorizon(BasePolicy):
         Relative optimality gap of each window solve.
     threads : int
         HiGHS threads.
+    warm_start : bool
+        Hand each window solve the greedy planner's window plan as its first incumbent.
     """
 
     name = "mpc"
@@ -62,6 +72,7 @@ class RecedingHorizon(BasePolicy):
         time_limit: float | None = 10.0,
         rel_gap: float = 1e-6,
         threads: int = 1,
+        warm_start: bool = True,
     ):
         if not isinstance(instance, Instance):
             raise AoiOptError("RecedingHorizon needs an Instance")
@@ -79,6 +90,7 @@ class RecedingHorizon(BasePolicy):
         self.time_limit = time_limit
         self.rel_gap = float(rel_gap)
         self.threads = int(threads)
+        self.warm_start = bool(warm_start)
         self.solves = 0
         self.failed_solves = 0
         # (cells, ages, frame) -> plan segment, kept across episodes: a solve cut short by
@@ -98,6 +110,7 @@ class RecedingHorizon(BasePolicy):
         if key in self._cache:
             return self._cache[key]
         horizon = min(self.window, self.sim.horizon - frame)
+        warm = self._greedy_window(cells, ages, frame, horizon) if self.warm_start else None
         res = solve_milp(
             self.instance,
             time_limit=self.time_limit,
@@ -106,6 +119,7 @@ class RecedingHorizon(BasePolicy):
             start_cells=cells,
             ages0=ages,
             horizon=horizon,
+            warm_start=warm,
         )
         self.solves += 1
         if res.plan is not None:
@@ -118,6 +132,19 @@ class RecedingHorizon(BasePolicy):
             segment = (frame, np.full((1, cells.size), HOVER), k[None].astype(np.int64))
         self._cache[key] = segment
         return segment
+
+    def _greedy_window(self, cells: np.ndarray, ages: np.ndarray, frame: int, horizon: int) -> Plan:
+        """The greedy planner's next ``horizon`` decisions from this state, as a window plan."""
+        greedy = GreedyPlanner(self.instance)
+        greedy.reset(self.sim, 1, np.random.default_rng(0))
+        state = SwarmState(cells[None].copy(), ages[None].copy(), np.array([frame]))
+        moves = np.empty((horizon, cells.size), dtype=np.int64)
+        clusters = np.empty_like(moves)
+        for t in range(horizon):
+            m, k = greedy.act(state)
+            moves[t], clusters[t] = m[0], k[0]
+            state = self.sim.step(state, m, k).state
+        return Plan(moves, clusters)
 
     def act(self, state):
         batch, n_uavs = state.cells.shape
