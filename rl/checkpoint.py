@@ -1,0 +1,123 @@
+"""Training checkpoints: one ``torch.save`` file, written atomically, read with ``weights_only``.
+
+File format (``format = "aoi-opt/rl-checkpoint"``, ``version = 1``), a dict of tensors and plain
+Python values only::
+
+    {"format", "version",
+     "scheme": "pco-marl",
+     "train_config": {...TrainConfig...}, "dqn_config": {...DQNConfig...},
+     "instance": {...the instance file's JSON object...},
+     "learner": {"online", "target", "optimizer", "updates"},
+     "replay": {...Replay.state_dict()...} or None,      # None in a policy-only file
+     "rng": {"numpy": bit-generator state, "torch": torch.get_rng_state(),
+             "torch_init": state of the generator that drew the initial weights},
+     "progress": {"episodes_done", "frames", "update_credit", "recent_aoi", ...},
+     "exact": bool}   # False: written in the middle of a batch of episodes (hard interrupt)
+
+A checkpoint written at a batch boundary (periodic, at the end, or after the first Ctrl-C)
+resumes exactly: the resumed run equals the uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from aoi_opt.instance import Instance
+from aoi_opt.io import atomic_write_bytes
+from aoi_opt.scenario import Scenario
+
+from .config import DQNConfig, TrainConfig
+from .dqn import DQNLearner
+from .errors import CheckpointError
+from .schemes import Scheme, make_scheme
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "save_checkpoint",
+    "load_checkpoint",
+    "instance_from_dict",
+    "restore_learner",
+]
+
+CHECKPOINT_FORMAT = "aoi-opt/rl-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    """Write ``payload`` (without format tags) to ``path`` atomically."""
+    body = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, **payload}
+    buf = io.BytesIO()
+    torch.save(body, buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: str | Path, with_replay: bool = True) -> dict:
+    """Read a checkpoint and check its format tag and version.
+
+    Raises
+    ------
+    CheckpointError
+        If the file cannot be read, is not a checkpoint, or has another version.
+    """
+    path = Path(path)
+    try:
+        data = torch.load(io.BytesIO(path.read_bytes()), weights_only=True)
+    except OSError as exc:
+        raise CheckpointError(f"cannot read checkpoint {path}: {exc.strerror}") from None
+    except Exception as exc:  # unpickling errors of every kind
+        raise CheckpointError(f"{path} is not a readable checkpoint: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: field 'format' is not {CHECKPOINT_FORMAT!r}")
+    if data.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(
+            f"{path}: field 'version' is {data.get('version')!r}; this aoi-opt reads [{CHECKPOINT_VERSION}]"
+        )
+    missing = [
+        k for k in ("scheme", "train_config", "dqn_config", "instance", "learner") if k not in data
+    ]
+    if missing:
+        raise CheckpointError(f"{path}: missing field(s) {', '.join(missing)}")
+    if not with_replay:
+        data["replay"] = None
+    return data
+
+
+def instance_from_dict(data: dict) -> Instance:
+    """The instance stored in a checkpoint (same fields as an instance file)."""
+    return Instance(
+        scenario=Scenario.from_dict(data["scenario"]),
+        seed=data.get("seed"),
+        devices=np.asarray(data["devices"], dtype=float),
+        cluster_of_device=np.asarray(data["cluster_of_device"], dtype=np.int64),
+        start_cells=np.asarray(data["start_cells"], dtype=np.int64),
+    )
+
+
+def restore_learner(ckpt: dict) -> tuple[DQNLearner, Scheme, Instance]:
+    """Learner (networks and optimiser), a fresh scheme and the instance of a checkpoint."""
+    instance = instance_from_dict(ckpt["instance"])
+    train_cfg = TrainConfig.from_dict(ckpt["train_config"])
+    dqn_cfg = DQNConfig.from_dict(ckpt["dqn_config"])
+    scheme = make_scheme(
+        ckpt["scheme"], instance, train_cfg.max_joint_actions, hidden_last=dqn_cfg.hidden[-1]
+    )
+    learner = DQNLearner(
+        scheme.groups,
+        scheme.in_dim,
+        scheme.n_clusters,
+        scheme.controlled,
+        dqn_cfg,
+        torch.Generator(),
+    )
+    try:
+        learner.load_state_dict(ckpt["learner"])
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise CheckpointError(
+            f"checkpoint networks do not fit scheme {scheme.name}: {exc}"
+        ) from None
+    return learner, scheme, instance

@@ -1,0 +1,167 @@
+"""Settings of the learners: one frozen dataclass per concern, one line of doc per field.
+
+:class:`DQNConfig` holds the learner. The paper fixes the network (hidden layers 64, 128, 64),
+Adam with learning rate 1e-4, gamma = 0.99 and the MSE loss; everything else is this project's
+choice, made to learn well on the batched trainer and written down here:
+
+* ``replay_size`` 100 000 frames per learner, ``batch_size`` 128, ``learning_starts`` 2 000
+  frames (about 33 episodes of 60 frames) before the first gradient step;
+* ``updates_per_frame`` 1/64: with B = 64 parallel episodes, one gradient step per batched
+  frame on 128 transitions per learner (each transition is replayed about twice). This is
+  sized for the paper's budget of 100 000 episodes (6 million frames, about 94 000 gradient
+  steps) and is what makes it run in minutes on a CPU; short budgets on small instances
+  learn better with more steps per frame (the quality test uses 1/4);
+* epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames;
+* hard target updates every 250 gradient steps (soft updates with ``tau`` as an option);
+* rewards are multiplied by ``reward_scale`` = 0.1 before learning (a positive scale changes no
+  greedy policy);
+* reward centering (Naik et al., 2024, "Reward Centering"): each learner subtracts a running
+  mean of its own scaled reward (started from the replay's mean when learning starts, then
+  moved by ``centering_rate`` towards each batch's mean). With gamma = 0.99 the paper's
+  rewards (about -1 to -30 per frame) give Q-values of hundreds that a network trained at
+  lr 1e-4 reaches only slowly; a constant subtracted from every reward shifts every Q-value
+  of the time-limit-bootstrapped problem by the same amount and changes no greedy policy;
+* the horizon is a time limit, not a terminal state: the last frame's target bootstraps from the
+  next state (``bootstrap_at_horizon``), since the state does not show the frame number.
+
+:class:`TrainConfig` holds the run: scheme, episodes, parallel episodes, seed, evaluation and
+checkpoint periods, output folder, threads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from .errors import RLConfigError
+
+__all__ = ["DQNConfig", "TrainConfig", "SCHEMES"]
+
+#: The four learning schemes of the paper (Section III-B), by CLI name.
+SCHEMES: tuple[str, ...] = ("c-rl", "co-marl", "pco-marl", "d-marl")
+
+
+def _f(default, doc: str):
+    return field(default=default, metadata={"doc": doc})
+
+
+class _Config:
+    """Shared helpers: dict round trip and field docs."""
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]):
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise RLConfigError(unknown[0], f"unknown setting; allowed: {', '.join(sorted(names))}")
+        return cls(**data)
+
+    @classmethod
+    def field_docs(cls) -> dict[str, str]:
+        return {f.name: f.metadata.get("doc", "") for f in dataclasses.fields(cls)}
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class DQNConfig(_Config):
+    """One DQN learner set (one network per group, trained together)."""
+
+    hidden: tuple[int, ...] = _f((64, 128, 64), "hidden layer widths (paper: 64, 128, 64)")
+    lr: float = _f(1e-4, "Adam learning rate (paper: 1e-4)")
+    gamma: float = _f(0.99, "discount factor (paper: 0.99)")
+    loss: str = _f("mse", "TD loss: 'mse' (paper) or 'huber'")
+    huber_delta: float = _f(1.0, "Huber loss threshold, in scaled reward units")
+    double: bool = _f(False, "Double DQN targets (online arg-max, target value)")
+    replay_size: int = _f(100_000, "replay capacity, frames per learner")
+    batch_size: int = _f(128, "transitions per learner per gradient step")
+    learning_starts: int = _f(2_000, "frames stored before the first gradient step")
+    updates_per_frame: float = _f(1 / 64, "gradient steps per training frame (of one episode)")
+    eps_start: float = _f(1.0, "exploration rate at the start")
+    eps_end: float = _f(0.05, "exploration rate after the decay")
+    eps_decay: float = _f(0.5, "fraction of the training frames over which epsilon decays linearly")
+    target_update: str = _f("hard", "target network update: 'hard' (copy) or 'soft' (Polyak)")
+    target_period: int = _f(250, "gradient steps between hard target updates")
+    tau: float = _f(0.005, "Polyak rate of soft target updates, per gradient step")
+    reward_scale: float = _f(0.1, "factor applied to rewards before learning (> 0)")
+    reward_centering: bool = _f(
+        True, "subtract a running mean of each learner's reward before learning (Naik et al. 2024)"
+    )
+    centering_rate: float = _f(0.1, "step size of that running mean, per batch of episodes")
+    bootstrap_at_horizon: bool = _f(
+        True, "bootstrap the last frame's target (time limit, not terminal)"
+    )
+
+    def __post_init__(self):
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        if not self.hidden or min(self.hidden) < 1:
+            raise RLConfigError("hidden", f"need one or more widths >= 1, got {self.hidden}")
+        _positive(self, "lr", "reward_scale", "huber_delta", "updates_per_frame", "centering_rate")
+        if not 0.0 <= self.gamma < 1.0:
+            raise RLConfigError("gamma", f"must lie in [0, 1), got {self.gamma}")
+        _choice(self, "loss", ("mse", "huber"))
+        _choice(self, "target_update", ("hard", "soft"))
+        _int_at_least(self, "replay_size", 1)
+        _int_at_least(self, "batch_size", 1)
+        _int_at_least(self, "learning_starts", 1)
+        _int_at_least(self, "target_period", 1)
+        for name in ("eps_start", "eps_end", "eps_decay", "tau"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise RLConfigError(name, f"must lie in [0, 1], got {v}")
+
+
+@dataclass(frozen=True)
+class TrainConfig(_Config):
+    """One training run."""
+
+    scheme: str = _f("pco-marl", f"learning scheme: {', '.join(SCHEMES)}")
+    episodes: int = _f(1000, "training episodes in all")
+    envs: int = _f(64, "episodes played in parallel (B)")
+    seed: int = _f(0, "seed of the networks, exploration and replay sampling")
+    eval_every: int = _f(0, "episodes between greedy evaluations (0: only at the end)")
+    eval_episodes: int = _f(100, "episodes of each greedy evaluation")
+    eval_seed: int = _f(12345, "seed of the evaluation episodes")
+    checkpoint_every: int = _f(0, "episodes between checkpoints (0: only at the end and on Ctrl-C)")
+    out_dir: str | None = _f(
+        None, "folder for config, metrics CSV and checkpoint (none: keep nothing)"
+    )
+    threads: int = _f(1, "torch CPU threads")
+    max_joint_actions: int = _f(
+        1 << 18, "largest C-RL joint action space (5C)^U held (2^18: U = 3 at C = 12 fits)"
+    )
+
+    def __post_init__(self):
+        _choice(self, "scheme", SCHEMES)
+        _int_at_least(self, "episodes", 1)
+        _int_at_least(self, "envs", 1)
+        _int_at_least(self, "eval_episodes", 1)
+        _int_at_least(self, "threads", 1)
+        _int_at_least(self, "max_joint_actions", 1)
+        for name in ("eval_every", "checkpoint_every", "seed", "eval_seed"):
+            _int_at_least(self, name, 0)
+
+
+def _positive(cfg, *names):
+    for name in names:
+        v = getattr(cfg, name)
+        if not v > 0:
+            raise RLConfigError(name, f"must be > 0, got {v}")
+
+
+def _choice(cfg, name, allowed):
+    v = getattr(cfg, name)
+    if v not in allowed:
+        raise RLConfigError(name, f"got {v!r}; allowed: {', '.join(allowed)}")
+
+
+def _int_at_least(cfg, name, lo):
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        raise RLConfigError(name, f"must be an integer >= {lo}, got {v!r}")

@@ -1,0 +1,133 @@
+"""G independent multilayer perceptrons evaluated and trained as one stack of weight tensors.
+
+Layer ``l`` of all G networks is a weight tensor ``(G, in_l, out_l)`` and a bias ``(G, 1, out_l)``;
+a forward pass is one :func:`torch.baddbmm` per layer over inputs ``(G, N, in)``. Network g sees
+only its own slice, so the stack computes exactly what G separate ``nn.Linear`` stacks compute
+(tested) and, since the loss is a sum over groups, each network receives exactly its own
+gradient. G is U (one Q-network per UAV) for the MARL schemes and 1 for C-RL.
+
+Cost of one forward pass: ``G N sum_l in_l out_l`` multiply-adds (biases and ReLUs aside).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+__all__ = ["StackedMLP"]
+
+
+class StackedMLP(nn.Module):
+    """``G`` MLPs ``in_dim -> hidden... -> out_dim`` with ReLU between layers.
+
+    Parameters
+    ----------
+    groups : int
+        Number G of independent networks.
+    in_dim, out_dim : int
+        Input and output widths.
+    hidden : sequence of int
+        Hidden widths (the paper's ``(64, 128, 64)``).
+    generator : torch.Generator, optional
+        Source of the initial weights, drawn as ``nn.Linear`` does:
+        ``U(-1/sqrt(in), 1/sqrt(in))`` for weights and biases.
+
+    Examples
+    --------
+    >>> net = StackedMLP(3, 14, (64, 128, 64), 60, generator=torch.Generator().manual_seed(0))
+    >>> net(torch.zeros(3, 5, 14)).shape
+    torch.Size([3, 5, 60])
+    """
+
+    def __init__(
+        self,
+        groups: int,
+        in_dim: int,
+        hidden: Sequence[int],
+        out_dim: int,
+        generator: torch.Generator | None = None,
+    ):
+        super().__init__()
+        if groups < 1 or in_dim < 1 or out_dim < 1 or any(h < 1 for h in hidden):
+            raise ValueError(
+                f"groups, widths must be >= 1: groups={groups}, in={in_dim}, hidden={tuple(hidden)}, out={out_dim}"
+            )
+        self.groups = int(groups)
+        self.widths = (int(in_dim), *(int(h) for h in hidden), int(out_dim))
+        weights, biases = [], []
+        for i, (fan_in, fan_out) in enumerate(zip(self.widths[:-1], self.widths[1:], strict=True)):
+            bound = 1.0 / math.sqrt(fan_in)
+            w = torch.empty(groups, fan_in, fan_out).uniform_(-bound, bound, generator=generator)
+            b = torch.empty(groups, 1, fan_out).uniform_(-bound, bound, generator=generator)
+            weights.append(nn.Parameter(w))
+            biases.append(nn.Parameter(b))
+            self.register_parameter(f"weight{i}", weights[-1])
+            self.register_parameter(f"bias{i}", biases[-1])
+        # Plain tuples for the hot path (nn.ParameterList indexing is slow); the parameters
+        # themselves are registered above as weight0, bias0, weight1, ...
+        self.weights = tuple(weights)
+        self.biases = tuple(biases)
+
+    @property
+    def in_dim(self) -> int:
+        return self.widths[0]
+
+    @property
+    def out_dim(self) -> int:
+        return self.widths[-1]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Outputs ``(G, N, out_dim)`` of inputs ``x`` of shape ``(G, N, in_dim)``."""
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu_(x)
+        return x
+
+    def forward_group(self, g: int, x: torch.Tensor) -> torch.Tensor:
+        """Outputs ``(N, out_dim)`` of network ``g`` alone for inputs ``x`` of shape ``(N, in_dim)``."""
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.addmm(b[g], x, w[g])
+            if i < last:
+                x = torch.relu_(x)
+        return x
+
+    def macs_per_sample(self) -> int:
+        """Multiply-adds of one network for one input vector: ``sum_l in_l out_l``."""
+        return sum(a * b for a, b in zip(self.widths[:-1], self.widths[1:], strict=True))
+
+    @torch.no_grad()
+    def load_linear_stacks(self, stacks: Sequence[nn.Sequential]) -> None:
+        """Copy the weights of G ``nn.Sequential`` stacks of ``nn.Linear`` (and ReLU) into the stack."""
+        if len(stacks) != self.groups:
+            raise ValueError(f"need {self.groups} stacks, got {len(stacks)}")
+        for g, seq in enumerate(stacks):
+            linears = [m for m in seq if isinstance(m, nn.Linear)]
+            if len(linears) != len(self.weights):
+                raise ValueError(
+                    f"stack {g} has {len(linears)} linear layers, need {len(self.weights)}"
+                )
+            for layer, w, b in zip(linears, self.weights, self.biases, strict=True):
+                w[g].copy_(layer.weight.T)
+                b[g, 0].copy_(layer.bias)
+
+    @torch.no_grad()
+    def to_linear_stacks(self) -> list[nn.Sequential]:
+        """G separate ``nn.Sequential`` stacks of ``nn.Linear`` and ReLU holding copies of the weights."""
+        stacks = []
+        for g in range(self.groups):
+            layers: list[nn.Module] = []
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                lin = nn.Linear(w.shape[1], w.shape[2])
+                lin.weight.copy_(w[g].T)
+                lin.bias.copy_(b[g, 0])
+                layers.append(lin)
+                if i < len(self.weights) - 1:
+                    layers.append(nn.ReLU())
+            stacks.append(nn.Sequential(*layers))
+        return stacks

@@ -1,0 +1,338 @@
+"""The information structures of the paper's four schemes (SPEC, "What each scheme knows").
+
+A scheme turns the simulator's batched state into each learner's raw observation, its rewards,
+and its actions back into moves and clusters. It is the only place that decides what a learner
+knows; everything else (networks, replay, trainer, policy) is shared.
+
+========  =======  ==========================================================  ==========
+scheme    G x K    raw observation of learner g (network input after encode)   reward
+========  =======  ==========================================================  ==========
+c-rl      1 x U    all UAV cells, true AoI of every cluster                    -(P1 stage cost)
+co-marl   U x 1    own cell, true AoI, the actions already chosen this frame   r_u (SPEC)
+                   by the UAVs before it in the fixed order 0, 1, ..., U-1
+pco-marl  U x 1    own cell, true AoI                                          r_u (SPEC)
+d-marl    U x 1    own cell, its own AoI estimate (reset only by its own       r_u on the
+                   services, never told of others')                            estimate
+========  =======  ==========================================================  ==========
+
+G is the number of learners, K the number of UAVs one action moves. Raw observations are
+small integers (``(G, B, R)``): cell ``(i, j)``, ages, and for Co-MARL one slot per UAV holding
+the joint index ``move * C + cluster`` of its choice this frame, -1 while not chosen (its own
+and its successors' slots stay -1). :meth:`Scheme.encode` makes the network input:
+
+* cell coordinates scaled to [0, 1]: ``i / (grid_x - 1)``, ``j / (grid_y - 1)`` (0 on a
+  one-cell axis);
+* ages divided by ``A_max``, so in (0, 1];
+* Co-MARL's chosen actions as one-hot moves (5) and one-hot clusters (C) per UAV slot,
+  zeros for a slot not yet chosen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from aoi_opt.instance import Instance
+from aoi_opt.simulator import StepResult, SwarmState
+
+from .dqn import DQNLearner, exploration, legal_action_mask, select_actions
+from .errors import ActionSpaceTooLarge, RLConfigError
+
+__all__ = ["Scheme", "CRL", "CoMARL", "PCoMARL", "DMARL", "make_scheme", "SCHEME_CLASSES"]
+
+
+class Scheme:
+    """Base of the MARL schemes: one learner per UAV seeing its own cell and an AoI vector.
+
+    Attributes
+    ----------
+    groups : int
+        Number G of learners.
+    controlled : int
+        UAVs per action, K.
+    raw_dim : int
+        Width R of a raw observation.
+    in_dim : int
+        Network input width.
+    n_actions : int
+        ``(5C)^K``.
+    """
+
+    name = "scheme"
+    controlled = 1
+
+    def __init__(self, instance: Instance):
+        s = instance.scenario
+        self.instance = instance
+        self.n_uavs = s.uavs
+        self.n_clusters = s.n_clusters
+        self.a_max = s.a_max
+        self.a_init = s.a_init
+        self.grid_y = s.grid_y
+        self.cluster_weights = instance.cluster_weights
+        self.reward_power_coef = s.zeta / s.cluster_size
+        self.groups = self.n_uavs
+        self.raw_dim = 2 + self.n_clusters
+        self.n_actions = (5 * self.n_clusters) ** self.controlled
+        self.batch = 0
+        big = max(s.a_max, s.grid_x, s.grid_y, 5 * s.n_clusters)
+        self.obs_dtype = torch.int16 if big < 2**15 else torch.int32
+        self._np_dtype = np.int16 if self.obs_dtype == torch.int16 else np.int32
+        sx = 1.0 / (s.grid_x - 1) if s.grid_x > 1 else 0.0
+        sy = 1.0 / (s.grid_y - 1) if s.grid_y > 1 else 0.0
+        self._scale_cells = (sx, sy)
+        self._scale = self._base_scale(1)
+
+    @property
+    def in_dim(self) -> int:
+        return self.raw_dim
+
+    def _base_scale(self, n_cell_pairs: int) -> torch.Tensor:
+        sx, sy = self._scale_cells
+        cells = [sx, sy] * n_cell_pairs
+        return torch.tensor(cells + [1.0 / self.a_max] * self.n_clusters, dtype=torch.float32)
+
+    # ------------------------------------------------------------------ episode state
+    def reset(self, batch: int) -> None:
+        """Start ``batch`` new episodes (clears any per-learner memory)."""
+        self.batch = batch
+
+    # ------------------------------------------------------------------ observations
+    def _cells_ij(self, state: SwarmState) -> tuple[np.ndarray, np.ndarray]:
+        return state.cells // self.grid_y, state.cells % self.grid_y  # each (B, U)
+
+    def _ages_seen(self, state: SwarmState) -> np.ndarray:
+        """AoI vector each learner sees, ``(U, B, C)``."""
+        return np.broadcast_to(state.ages[None], (self.n_uavs, *state.ages.shape))
+
+    def observe(self, state: SwarmState) -> torch.Tensor:
+        """Raw observations ``(G, B, R)``: own cell ``(i, j)`` and the AoI vector seen."""
+        i, j = self._cells_ij(state)
+        raw = np.empty((self.n_uavs, state.batch, self.raw_dim), dtype=self._np_dtype)
+        raw[:, :, 0] = i.T
+        raw[:, :, 1] = j.T
+        raw[:, :, 2 : 2 + self.n_clusters] = self._ages_seen(state)
+        return torch.from_numpy(raw)
+
+    def encode(self, raw: torch.Tensor) -> torch.Tensor:
+        """Network inputs ``(G, N, in_dim)`` of raw observations ``(G, N, R)``."""
+        return raw.to(torch.float32) * self._scale
+
+    def group_legal(self, legal: np.ndarray) -> np.ndarray:
+        """Legal moves per learner, ``(G, B, K, 5)``, from the simulator's ``(B, U, 5)``."""
+        return legal.transpose(1, 0, 2)[:, :, None, :]
+
+    # ------------------------------------------------------------------ acting
+    def act(
+        self,
+        learner: DQNLearner,
+        state: SwarmState,
+        legal: np.ndarray,
+        eps: float,
+        rng: np.random.Generator | None,
+    ) -> tuple[torch.Tensor, np.ndarray]:
+        """Raw observations ``(G, B, R)`` and masked epsilon-greedy actions ``(G, B)``."""
+        raw = self.observe(state)
+        q = learner.q_values(self.encode(raw))
+        return raw, select_actions(q, self.group_legal(legal), self.n_clusters, eps, rng)
+
+    def final_observation(self, learner, state, legal, eps, rng) -> torch.Tensor:
+        """Raw observation of the state after the last frame (to bootstrap the last target)."""
+        return self.observe(state)
+
+    def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Moves and clusters ``(B, U)`` of actions ``(G, B)``."""
+        a = actions.T
+        return a // self.n_clusters, a % self.n_clusters
+
+    # ------------------------------------------------------------------ rewards
+    def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
+        """Rewards ``(G, B)`` of the frame just played (and update any per-learner memory)."""
+        return out.rewards.T
+
+
+class PCoMARL(Scheme):
+    """Partially cooperative MARL: own cell and the true AoI broadcast by the BS."""
+
+    name = "pco-marl"
+
+
+class DMARL(Scheme):
+    """Decentralised MARL: own cell and its own AoI estimate; reward on that estimate.
+
+    UAV u's estimate of cluster k's age becomes 1 when u itself serves k and otherwise grows by
+    one up to ``A_max``; it never hears of the other UAVs' services. Its reward is eq. (Reward)
+    with its estimate in place of the true ages: ``-theta . A_hat_u - (zeta / D_c) P_u``.
+    """
+
+    name = "d-marl"
+
+    def reset(self, batch: int) -> None:
+        super().reset(batch)
+        self.estimate = np.full((batch, self.n_uavs, self.n_clusters), self.a_init, dtype=np.int64)
+
+    def _ages_seen(self, state: SwarmState) -> np.ndarray:
+        if self.estimate.shape[0] != state.batch:
+            raise ValueError(
+                f"d-marl was reset for {self.estimate.shape[0]} episodes, got {state.batch}"
+            )
+        return self.estimate.transpose(1, 0, 2)
+
+    def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
+        own = clusters[:, :, None] == np.arange(self.n_clusters)  # (B, U, C)
+        self.estimate = np.where(own, 1, np.minimum(self.estimate + 1, self.a_max))
+        aoi_hat = self.estimate @ self.cluster_weights  # (B, U)
+        return (-aoi_hat - self.reward_power_coef * out.uav_power).T
+
+
+class CoMARL(Scheme):
+    """Cooperative MARL: UAVs decide one after another in the order 0, 1, ..., U-1; each sees
+    its own cell, the true AoI, and the (move, cluster) already chosen this frame by the UAVs
+    before it. One network call per UAV per frame: the only loop over agents when acting."""
+
+    name = "co-marl"
+
+    def __init__(self, instance: Instance):
+        super().__init__(instance)
+        self.raw_dim = 2 + self.n_clusters + self.n_uavs
+        self.order = np.arange(self.n_uavs)
+        rank = np.empty(self.n_uavs, dtype=np.int64)
+        rank[self.order] = np.arange(self.n_uavs)
+        #: ``_precedes[u, v]``: UAV v decides before UAV u.
+        self._precedes = rank[None, :] < rank[:, None]
+        # Row a + 1 of the table: one-hot move (5) and one-hot cluster (C) of action a;
+        # row 0 (a = -1, not chosen yet): zeros.
+        c = self.n_clusters
+        a = torch.arange(5 * c)
+        table = torch.zeros(5 * c + 1, 5 + c)
+        table[a + 1, a // c] = 1.0
+        table[a + 1, 5 + a % c] = 1.0
+        self._hot_table = table
+
+    @property
+    def in_dim(self) -> int:
+        return 2 + self.n_clusters + self.n_uavs * (5 + self.n_clusters)
+
+    def observe(self, state: SwarmState) -> torch.Tensor:
+        """Raw observations before any UAV has chosen: every action slot -1."""
+        i, j = self._cells_ij(state)
+        c = self.n_clusters
+        raw = np.full((self.n_uavs, state.batch, self.raw_dim), -1, dtype=self._np_dtype)
+        raw[:, :, 0] = i.T
+        raw[:, :, 1] = j.T
+        raw[:, :, 2 : 2 + c] = state.ages[None]
+        return torch.from_numpy(raw)
+
+    def encode(self, raw: torch.Tensor) -> torch.Tensor:
+        base = raw[..., : 2 + self.n_clusters].to(torch.float32) * self._scale
+        chosen = raw[..., 2 + self.n_clusters :].to(torch.int64) + 1  # (G, N, U), 0 = not chosen
+        hot = self._hot_table[chosen].flatten(-2)
+        return torch.cat([base, hot], dim=-1)
+
+    def act(self, learner, state, legal, eps, rng):
+        """Sequential decisions: UAV u's network runs once its predecessors have chosen.
+
+        The exploration draws of all UAVs are made first (they do not depend on the greedy
+        choices); then each UAV in order takes its greedy or random action. While UAV u
+        decides, exactly its predecessors have chosen, so its input is its own cell and AoI
+        followed by the one-hot choices made so far (zeros for the rest).
+        """
+        c, u_n, b = self.n_clusters, self.n_uavs, state.batch
+        raw = self.observe(state)
+        base = raw[..., : 2 + c].to(torch.float32) * self._scale  # (U, B, 2 + C)
+        width = 5 + c
+        chosen_hot = torch.zeros(b, u_n * width)
+        legal_g = self.group_legal(legal)
+        illegal = ~legal_action_mask(torch.from_numpy(legal_g), c)  # (U, B, 5C)
+        drawn = exploration(legal_g, c, eps, rng)
+        actions = np.empty((u_n, b), dtype=np.int64)
+        for u in self.order:
+            u = int(u)
+            q = learner.q_values_group(u, torch.cat([base[u], chosen_hot], dim=1))
+            a = q.masked_fill_(illegal[u], -torch.inf).argmax(dim=1).numpy()
+            if drawn is not None:
+                a = np.where(drawn[0][u], drawn[1][u], a)
+            actions[u] = a
+            chosen_hot[:, u * width : (u + 1) * width] = self._hot_table[torch.from_numpy(a) + 1]
+        # Action slots of the stored observations: v's action where v precedes u, else -1.
+        slots = np.where(self._precedes[:, None, :], actions.T[None], -1)  # (U, B, U)
+        raw[..., 2 + c :] = torch.from_numpy(slots.astype(raw.numpy().dtype))
+        return raw, actions
+
+    def final_observation(self, learner, state, legal, eps, rng):
+        return self.act(learner, state, legal, eps, rng)[0]
+
+
+class CRL(Scheme):
+    """Centralised RL at the BS: one learner sees every UAV cell and the true AoI and picks the
+    joint (move, cluster) of all U UAVs, ``(5C)^U`` actions; its reward is -(P1 stage cost)."""
+
+    name = "c-rl"
+
+    def __init__(self, instance: Instance, max_joint_actions: int = 1 << 18, hidden_last: int = 64):
+        super().__init__(instance)
+        u, c = self.n_uavs, self.n_clusters
+        joint = (5 * c) ** u
+        if joint > max_joint_actions:
+            weights = joint * hidden_last
+            mib = 4 * weights * 4 / 2**20  # float32, online + target + two Adam moments
+            raise ActionSpaceTooLarge(
+                "max_joint_actions",
+                f"C-RL's joint action space (5C)^U = {5 * c}^{u} = {joint:,} actions exceeds the "
+                f"limit {max_joint_actions:,}: its output layer alone would hold {weights:,} weights "
+                f"(about {mib:,.0f} MiB with target network and Adam moments); use fewer UAVs or "
+                f"clusters, a MARL scheme, or raise max_joint_actions",
+            )
+        self.controlled = u
+        self.groups = 1
+        self.raw_dim = 2 * u + c
+        self.n_actions = joint
+        self._scale = self._base_scale(u)
+
+    def observe(self, state: SwarmState) -> torch.Tensor:
+        i, j = self._cells_ij(state)
+        raw = np.empty((1, state.batch, self.raw_dim), dtype=self._np_dtype)
+        raw[0, :, 0 : 2 * self.n_uavs : 2] = i
+        raw[0, :, 1 : 2 * self.n_uavs : 2] = j
+        raw[0, :, 2 * self.n_uavs :] = state.ages
+        return torch.from_numpy(raw)
+
+    def encode(self, raw: torch.Tensor) -> torch.Tensor:
+        return raw.to(torch.float32) * self._scale
+
+    def group_legal(self, legal: np.ndarray) -> np.ndarray:
+        return legal[None]
+
+    def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        joint = actions[0]
+        base = 5 * self.n_clusters
+        sub = np.empty((joint.shape[0], self.n_uavs), dtype=np.int64)
+        for k in range(self.n_uavs - 1, -1, -1):
+            sub[:, k] = joint % base
+            joint = joint // base
+        return sub // self.n_clusters, sub % self.n_clusters
+
+    def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
+        return -out.cost[None]
+
+
+SCHEME_CLASSES = {cls.name: cls for cls in (CRL, CoMARL, PCoMARL, DMARL)}
+
+
+def make_scheme(
+    name: str, instance: Instance, max_joint_actions: int = 1 << 18, hidden_last: int = 64
+) -> Scheme:
+    """The scheme called ``name`` (``c-rl``, ``co-marl``, ``pco-marl``, ``d-marl``) on ``instance``.
+
+    Raises
+    ------
+    RLConfigError
+        For an unknown name.
+    ActionSpaceTooLarge
+        For C-RL with ``(5C)^U > max_joint_actions``.
+    """
+    if name not in SCHEME_CLASSES:
+        raise RLConfigError("scheme", f"got {name!r}; allowed: {', '.join(SCHEME_CLASSES)}")
+    if name == "c-rl":
+        return CRL(instance, max_joint_actions=max_joint_actions, hidden_last=hidden_last)
+    return SCHEME_CLASSES[name](instance)

@@ -1,0 +1,309 @@
+"""What a study is, the catalogue of studies, and :func:`run_study`, which runs one end to end.
+
+A :class:`Study` turns a *budget* (a frozen dataclass of episodes, seeds, settings, methods;
+:class:`Budget`) into a grid of cells, and the finished cell records into a report: figures,
+a markdown table, and the table printed by the CLI. Each budget has the paper's values as its
+defaults and a ``QUICK`` set of reductions for ``--quick``; ``--seeds``, ``--episodes`` and
+``--budget KEY=VALUE`` override single fields.
+
+:func:`run_study` writes, under the study folder (default ``runs/NAME``)::
+
+    study.json      the study, its budget, the package version, the cell keys
+    cells/          one record per cell (written as each finishes; see studies.runner)
+    cells.csv       every cell, tidy (studies.outputs)
+    cells.json      every record, in full
+    results.md      the markdown report (tables, figure links, notes)
+    *.png, *.pdf    the figures
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+from aoi_opt import __version__
+from aoi_opt.errors import AoiOptError
+from aoi_opt.io import atomic_write_bytes, write_json_atomic
+
+from .cells import Cell, jsonable
+from .outputs import write_cells_csv, write_cells_json
+from .runner import RunSummary, make_executor, run_cells
+
+__all__ = [
+    "StudyOptions",
+    "Budget",
+    "Study",
+    "StudyReport",
+    "StudyOutcome",
+    "STUDY_MODULES",
+    "study_names",
+    "get_study",
+    "run_study",
+    "pyplot",
+]
+
+#: Study name -> module holding its ``STUDY`` object (imported on demand).
+STUDY_MODULES: dict[str, str] = {
+    "optimality-gap": "studies.optimality_gap",
+    "trajectories": "studies.trajectories",
+    "fig-rate": "studies.sweeps",
+    "fig-uavs": "studies.sweeps",
+    "table-complexity": "studies.table_complexity",
+}
+
+
+@dataclass(frozen=True)
+class StudyOptions:
+    """What the user asks of a study's budget.
+
+    Attributes
+    ----------
+    quick : bool
+        Apply the budget's ``QUICK`` reductions (minutes, not hours).
+    seeds : int, optional
+        Number of seeds (overrides the budget's ``seeds``).
+    episodes : int, optional
+        Training episodes of every learner (overrides the budget's ``episodes``).
+    budget : tuple of (str, value)
+        Any other budget field, applied last (``--budget KEY=VALUE``).
+    """
+
+    quick: bool = False
+    seeds: int | None = None
+    episodes: int | None = None
+    budget: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Base of the study budgets. Subclasses are frozen dataclasses whose defaults are the
+    paper's budgets; ``QUICK`` maps field names to the values of ``--quick``."""
+
+    QUICK: ClassVar[dict[str, Any]] = {}
+
+    @classmethod
+    def resolve(cls, options: StudyOptions) -> Budget:
+        """The budget that ``options`` asks for (``QUICK``, then seeds/episodes, then ``budget``)."""
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        values: dict[str, Any] = dict(cls.QUICK) if options.quick else {}
+        for name, value in (("seeds", options.seeds), ("episodes", options.episodes)):
+            if value is not None:
+                if name not in names:
+                    raise AoiOptError(f"--{name}: this study has no {name}")
+                values[name] = value
+        for name, value in options.budget:
+            if name not in names:
+                raise AoiOptError(
+                    f"--budget {name}: unknown budget field; allowed: {', '.join(sorted(names))}"
+                )
+            values[name] = value
+        for name, value in list(values.items()):
+            if isinstance(value, list):
+                values[name] = tuple(value)
+        try:
+            budget = cls(**values)
+        except TypeError as exc:
+            raise AoiOptError(f"budget: {exc}") from None
+        budget.validate()
+        return budget
+
+    def validate(self) -> None:
+        """Raise :class:`AoiOptError` naming a bad field (subclasses extend this)."""
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("seeds", "episodes", "eval_episodes", "envs", "repeats") and (
+                isinstance(v, bool) or not isinstance(v, int) or v < 1
+            ):
+                raise AoiOptError(f"budget {f.name}: got {v!r}; must be an integer >= 1")
+
+    def to_dict(self) -> dict[str, Any]:
+        return jsonable(dataclasses.asdict(self))
+
+    def describe(self) -> str:
+        """One line naming the budget's size (for figure notes and tables)."""
+        parts = []
+        for name in ("episodes", "seeds", "eval_episodes", "repeats"):
+            if hasattr(self, name):
+                parts.append(f"{name.replace('_', ' ')} {getattr(self, name)}")
+        return ", ".join(parts)
+
+
+@dataclass
+class StudyReport:
+    """What a study's report step produced.
+
+    Attributes
+    ----------
+    markdown : str
+        Body of ``results.md``.
+    table : str
+        What the CLI prints (a plain-text or markdown table).
+    files : list of Path
+        Figures and extra files written.
+    checks : list of str
+        Sanity violations found (empty when every check holds).
+    """
+
+    markdown: str
+    table: str
+    files: list[Path] = field(default_factory=list)
+    checks: list[str] = field(default_factory=list)
+
+
+class Study:
+    """Base of a study: subclasses set ``name``, ``help``, ``budget_class`` and implement
+    :meth:`cells` and :meth:`report`."""
+
+    name: str = "study"
+    help: str = ""
+    budget_class: type[Budget] = Budget
+
+    def budget(self, options: StudyOptions) -> Budget:
+        return self.budget_class.resolve(options)
+
+    def cells(self, budget: Budget) -> list[Cell]:  # pragma: no cover
+        raise NotImplementedError
+
+    def report(
+        self, records: list[dict], budget: Budget, out_dir: Path, quick: bool
+    ) -> StudyReport:  # pragma: no cover
+        raise NotImplementedError
+
+
+@dataclass
+class StudyOutcome:
+    """What :func:`run_study` did: the folder, budget, run summary, report and files."""
+
+    name: str
+    out_dir: Path
+    budget: Budget
+    summary: RunSummary
+    report: StudyReport
+    files: list[Path]
+    wall_s: float
+
+
+def study_names() -> list[str]:
+    """Every study name."""
+    return list(STUDY_MODULES)
+
+
+def get_study(name: str) -> Study:
+    """The study called ``name``."""
+    if name not in STUDY_MODULES:
+        raise AoiOptError(f"unknown study {name!r}; allowed: {', '.join(STUDY_MODULES)}")
+    module = importlib.import_module(STUDY_MODULES[name])
+    return module.STUDIES[name]
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (files only, no display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def quick_note(budget: Budget) -> str:
+    return f"QUICK RUN: reduced budgets ({budget.describe()}); not the paper's budgets"
+
+
+def run_study(
+    name: str,
+    options: StudyOptions | None = None,
+    out_dir: str | Path | None = None,
+    executor: str = "local",
+    jobs: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+    retry_failed: bool = True,
+    report_only: bool = False,
+    log=None,
+) -> StudyOutcome:
+    """Run study ``name`` (its missing cells), then write its CSV, JSON, figures and report.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`study_names`.
+    options : StudyOptions, optional
+    out_dir : path, optional
+        Default ``runs/NAME``.
+    executor, jobs, address
+        See :func:`studies.runner.make_executor`.
+    progress : bool
+        Progress bar over cells.
+    retry_failed : bool
+        Rerun cells whose earlier record failed.
+    report_only : bool
+        Run no cell; report on the records already in ``out_dir``.
+    """
+    t0 = time.perf_counter()
+    options = options or StudyOptions()
+    study = get_study(name)
+    budget = study.budget(options)
+    cells = study.cells(budget)
+    out = Path(out_dir) if out_dir is not None else Path("runs") / name
+    meta = {
+        "study": name,
+        "quick": options.quick,
+        "budget": budget.to_dict(),
+        "n_cells": len(cells),
+        "command_line": sys.argv,
+    }
+    write_json_atomic(
+        out / "study.json",
+        {
+            "format": "aoi-opt/study-meta",
+            "version": 1,
+            "aoi_opt_version": __version__,
+            **jsonable(meta),
+            "cells": [c.key for c in cells],
+        },
+    )
+    if report_only:
+        ex = None
+        summary = run_cells(
+            cells, out, executor=_NoRun(), progress=False, retry_failed=False, log=log
+        )
+    else:
+        ex = make_executor(executor, jobs=jobs, address=address)
+        summary = run_cells(
+            cells, out, executor=ex, progress=progress, retry_failed=retry_failed, log=log
+        )
+    records = summary.records
+    files = [
+        write_cells_csv(records, out / "cells.csv"),
+        write_cells_json(records, out / "cells.json", jsonable(meta)),
+    ]
+    report = study.report(records, budget, out, options.quick)
+    header = [f"# {name}", ""]
+    if options.quick:
+        header += [f"> **{quick_note(budget)}.**", ""]
+    header += [
+        f"aoi-opt {__version__}; {len(records)} of {len(cells)} cells finished"
+        f" ({len(summary.failed)} failed); budget: {budget.describe()}.",
+        "",
+    ]
+    if report.checks:
+        header += ["**Sanity checks failed:**", ""] + [f"- {c}" for c in report.checks] + [""]
+    md = "\n".join(header) + "\n" + report.markdown.rstrip() + "\n"
+    atomic_write_bytes(out / "results.md", md.encode())
+    files += [out / "results.md", *report.files]
+    return StudyOutcome(name, out, budget, summary, report, files, time.perf_counter() - t0)
+
+
+class _NoRun:
+    """Executor that runs nothing (``report_only``)."""
+
+    name = "none"
+
+    def run(self, cells):
+        return iter(())

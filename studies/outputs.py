@@ -1,0 +1,156 @@
+"""Study outputs: every cell as tidy CSV and JSON, markdown tables, figures as PNG and PDF.
+
+``cells.csv`` has one row per cell: ``study``, ``key``, ``method``, ``status``, the cell's
+setting tags (``uavs``, ``horizon``, ``rate_mbps``, ... as the study names them), ``seed``,
+every scalar of the result (``objective``, ``average_aoi``, ``bound``, ...), ``wall_s``,
+``error``, ``aoi_opt_version`` and ``config`` (the cell's full parameters as JSON).
+``cells.json`` holds the study's metadata and the full records (plans and curves included).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from aoi_opt import __version__
+from aoi_opt.io import atomic_write_bytes, write_json_atomic
+
+from .cells import canonical_json
+
+__all__ = [
+    "CSV_LEAD",
+    "tidy_rows",
+    "write_cells_csv",
+    "write_cells_json",
+    "markdown_table",
+    "fmt",
+    "save_figure",
+    "mark_quick",
+]
+
+#: The first columns of ``cells.csv``, in order.
+CSV_LEAD = ("study", "key", "method", "status")
+_TAIL = ("wall_s", "error", "aoi_opt_version", "config")
+
+
+def tidy_rows(records: Sequence[dict]) -> list[dict[str, Any]]:
+    """One flat row per record: lead columns, tags, seed, result scalars, tail columns."""
+    rows = []
+    for rec in records:
+        params = rec.get("params", {})
+        row: dict[str, Any] = {
+            "study": rec.get("study"),
+            "key": rec.get("key"),
+            "method": params.get("method"),
+            "status": rec.get("status"),
+        }
+        row.update(params.get("tags", {}))
+        if "seed" in params:
+            row["seed"] = params["seed"]
+        for k, v in (rec.get("result") or {}).items():
+            if v is None or isinstance(v, (bool, int, float, str)):
+                row.setdefault(k, v)
+        row.update(
+            wall_s=rec.get("wall_s"),
+            error=rec.get("error"),
+            aoi_opt_version=rec.get("aoi_opt_version"),
+            config=canonical_json(params),
+        )
+        rows.append(row)
+    return rows
+
+
+def write_cells_csv(records: Sequence[dict], path: str | Path) -> Path:
+    """Write :func:`tidy_rows` of ``records`` to ``path`` (columns: union, in first-seen order)."""
+    rows = tidy_rows(records)
+    tags: list[str] = []
+    results: list[str] = []
+    for rec in records:
+        for k in rec.get("params", {}).get("tags", {}):
+            if k not in tags:
+                tags.append(k)
+    for row in rows:
+        for k in row:
+            if k not in CSV_LEAD and k not in _TAIL and k not in tags and k != "seed":
+                if k not in results:
+                    results.append(k)
+    columns = [*CSV_LEAD, *tags, "seed", *results, *_TAIL]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: "" if row.get(k) is None else row.get(k) for k in columns})
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue().encode())
+    return path
+
+
+def write_cells_json(records: Sequence[dict], path: str | Path, meta: dict[str, Any]) -> Path:
+    """Write ``{"format": "aoi-opt/study", ..., **meta, "cells": records}`` to ``path``."""
+    body = {
+        "format": "aoi-opt/study",
+        "version": 1,
+        "aoi_opt_version": __version__,
+        **meta,
+        "cells": list(records),
+    }
+    json.dumps(body)  # fail here, not half-way through the file
+    write_json_atomic(path, body)
+    return Path(path)
+
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """A number for a table: ``digits`` significant digits; missing or non-finite -> ``n/a``."""
+    if x is None:
+        return "n/a"
+    if isinstance(x, (int,)) and not isinstance(x, bool):
+        return str(x)
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            return "n/a"
+        return f"{x:.{digits}g}"
+    return str(x)
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub markdown table; cells are passed through :func:`fmt` unless already text."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    for row in rows:
+        lines.append("| " + " | ".join(c if isinstance(c, str) else fmt(c) for c in row) + " |")
+    return "\n".join(lines)
+
+
+def mark_quick(fig, note: str) -> None:
+    """Stamp a figure with a visible note (e.g. the reduced budgets of a ``--quick`` run)."""
+    fig.text(
+        0.5,
+        0.005,
+        note,
+        ha="center",
+        va="bottom",
+        fontsize=8,
+        color="darkred",
+        bbox={"facecolor": "mistyrose", "edgecolor": "darkred", "boxstyle": "round,pad=0.2"},
+    )
+
+
+def save_figure(fig, out_dir: str | Path, stem: str) -> list[Path]:
+    """Save ``fig`` as ``stem.png`` (150 dpi) and ``stem.pdf`` in ``out_dir``; close it."""
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext in ("png", "pdf"):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=ext, dpi=150, bbox_inches="tight")
+        path = out_dir / f"{stem}.{ext}"
+        atomic_write_bytes(path, buf.getvalue())
+        paths.append(path)
+    plt.close(fig)
+    return paths

@@ -1,0 +1,495 @@
+"""``fig-rate`` and ``fig-uavs``: the paper's two figures, average AoI against one parameter.
+
+Both run on the ``paper`` preset (11 x 11 cells, 300 devices, T = 60, A_max = 30): ``fig-rate``
+at U = 10 over the rate (15 to 35 Mbps, step 2.5) in half and full duplex; ``fig-uavs`` at
+31.25 Mbps full duplex over U = 1..10. Seed s is one replication: instance seed s (device
+positions and clusters) and training seed s, so the bands (95% confidence interval of the mean
+over seeds) cover both. Every method is scored on the simulator; the y-axis is the average AoI
+(the paper's), and a second figure shows the P1 objective (AoI + power term).
+
+The bound drawn with the average AoI is the scheduling bound of the same instance with
+``zeta = 0``: the least average AoI any schedule of U services per frame can reach, a valid
+lower bound on every policy's average AoI. The P1 figure draws the scheduling bound on P1.
+
+The paper's numbers (SPEC) are marked: Co-MARL's 2.6 at U = 3 and 1.9 at U = 10 (31.25 Mbps,
+full duplex, also on the full-duplex panel of ``fig-rate``), and the rates above which the
+paper's D-MARL beats the random walk (27.5 Mbps half duplex, 22.5 Mbps full duplex).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aoi_opt.errors import AoiOptError
+from aoi_opt.scenario import Scenario
+
+from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .cells import Cell
+from .methods import METHODS, check_methods, method
+from .optimality_gap import _failures
+from .outputs import mark_quick, markdown_table, save_figure
+from .stats import summary
+from .tasks import instance_spec
+
+__all__ = ["RateBudget", "UavBudget", "RateStudy", "UavStudy", "STUDIES", "PAPER_CO_MARL"]
+
+#: The paper's Co-MARL average AoI at 31.25 Mbps full duplex, 300 devices, by U (SPEC).
+PAPER_CO_MARL = {3: 2.6, 10: 1.9}
+#: Rates (Mbps) above which the paper's D-MARL beats RW, by duplex (SPEC).
+PAPER_D_BEATS_RW = {"half": 27.5, "full": 22.5}
+
+_RATE_METHODS = (
+    "co-marl",
+    "pco-marl",
+    "d-marl",
+    "random-walk",
+    "greedy",
+    "mpc",
+    "scheduling-bound",
+)
+_UAV_METHODS = (
+    "c-rl",
+    "co-marl",
+    "pco-marl",
+    "d-marl",
+    "random-walk",
+    "greedy",
+    "graph",
+    "mpc",
+    "scheduling-bound",
+)
+_QUICK_MPC = {"window": 3, "replan_every": 3, "time_limit": 2.0}
+
+
+@dataclass(frozen=True)
+class _SweepBudget(Budget):
+    preset: str = "paper"
+    seeds: int = 3
+    episodes: int = 100_000
+    envs: int = 64
+    eval_episodes: int = 100
+    mpc_options: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        super().validate()
+        check_methods(self.methods, allowed=self.ALLOWED)
+        if not isinstance(self.mpc_options, dict):
+            raise AoiOptError(
+                "budget mpc_options: must be a JSON object of RecedingHorizon options"
+            )
+
+
+@dataclass(frozen=True)
+class RateBudget(_SweepBudget):
+    """Budget of ``fig-rate`` (defaults: the paper's figure and training budget)."""
+
+    uavs: int = 10
+    rates_mbps: tuple[float, ...] = tuple(15.0 + 2.5 * k for k in range(9))
+    duplex: tuple[str, ...] = ("half", "full")
+    methods: tuple[str, ...] = _RATE_METHODS
+
+    ALLOWED = _RATE_METHODS + ("c-rl", "graph", "round-robin")
+    QUICK = {
+        "rates_mbps": (15.0, 25.0, 35.0),
+        "seeds": 2,
+        "episodes": 500,
+        "eval_episodes": 20,
+        "mpc_options": _QUICK_MPC,
+    }
+
+    def validate(self) -> None:
+        super().validate()
+        if not self.rates_mbps or any(not r > 0 for r in self.rates_mbps):
+            raise AoiOptError("budget rates_mbps: need one or more rates > 0")
+        for d in self.duplex:
+            if d not in ("half", "full"):
+                raise AoiOptError(f"budget duplex: got {d!r}; allowed: 'half', 'full'")
+
+
+@dataclass(frozen=True)
+class UavBudget(_SweepBudget):
+    """Budget of ``fig-uavs`` (defaults: the paper's figure and training budget)."""
+
+    uavs: tuple[int, ...] = tuple(range(1, 11))
+    rate_mbps: float = 31.25
+    duplex: str = "full"
+    methods: tuple[str, ...] = _UAV_METHODS
+    #: U at which C-RL is trained (where its joint action space also fits): at U = 3 it
+    #: trains at about 70 frames/s here, so --quick leaves U = 3 out.
+    crl_uavs: tuple[int, ...] = (1, 2, 3)
+
+    ALLOWED = _UAV_METHODS + ("round-robin",)
+    QUICK = {
+        "uavs": (1, 2, 3, 5, 10),
+        "seeds": 2,
+        "episodes": 500,
+        "eval_episodes": 20,
+        "mpc_options": _QUICK_MPC,
+        "crl_uavs": (1, 2),
+    }
+
+    def validate(self) -> None:
+        super().validate()
+        if not self.uavs or any(u < 1 for u in self.uavs):
+            raise AoiOptError("budget uavs: need one or more U >= 1")
+
+
+def _crl_fits(scenario: Scenario) -> bool:
+    from rl.config import TrainConfig
+
+    return (5 * scenario.n_clusters) ** scenario.uavs <= TrainConfig().max_joint_actions
+
+
+class _Sweep(Study):
+    """A grid of settings (the x-axis and panels) x methods x seeds."""
+
+    x_name = "x"
+    x_label = "x"
+    stem = "figure"
+
+    def settings(self, budget) -> list[tuple[str, dict[str, Any], dict[str, Any]]]:
+        """``(where, scenario overrides, tags)`` of every point."""
+        raise NotImplementedError
+
+    def cells(self, budget) -> list[Cell]:
+        out = []
+        for where, overrides, tags in self.settings(budget):
+            scenario = Scenario.preset(budget.preset, **overrides)
+            for name in budget.methods:
+                m = method(name)
+                if name == "c-rl" and not (
+                    _crl_fits(scenario)
+                    and scenario.uavs in getattr(budget, "crl_uavs", (scenario.uavs,))
+                ):
+                    continue
+                for s in range(budget.seeds):
+                    params: dict[str, Any] = {
+                        "method": name,
+                        "instance": instance_spec(budget.preset, seed=s, **overrides),
+                        "tags": {**tags, "instance_seed": s},
+                        "seed": s,
+                    }
+                    if m.kind == "learner":
+                        params["train"] = {"episodes": budget.episodes, "envs": budget.envs}
+                        params["episodes"] = 1  # the greedy policy is deterministic
+                    elif m.kind == "policy":
+                        params["episodes"] = budget.eval_episodes if m.seeded else 1
+                        if name == "mpc" and budget.mpc_options:
+                            params["options"] = dict(budget.mpc_options)
+                    out.append(Cell.make(self.name, f"{name}/{where}/s{s}", m.task, **params))
+        return out
+
+    # ------------------------------------------------------------------ report
+    def panels(self, budget) -> list[tuple[str, dict]]:
+        """``(title, tag filter)`` of each figure panel."""
+        return [("", {})]
+
+    def paper_marks(self, panel_filter: dict) -> dict:
+        return {}
+
+    def report(self, records, budget, out_dir: Path, quick: bool) -> StudyReport:
+        points = _collect(records, self.x_name)
+        files = []
+        for metric, stem, ylabel in (
+            ("average_aoi", self.stem, "average AoI (frames)"),
+            ("objective", f"{self.stem}-p1", "P1 objective (AoI + power term)"),
+        ):
+            files += self._figure(points, budget, out_dir, quick, metric, stem, ylabel)
+        table, md_tables = self._tables(points, budget)
+        md = [
+            f"## Average AoI against {self.x_label}",
+            "",
+            _doc_summary(budget),
+            "",
+            f"![average AoI]({self.stem}.png)",
+            "",
+            f"![P1 objective]({self.stem}-p1.png)",
+            "",
+            *md_tables,
+            "",
+            self._paper_section(points, budget)
+            if _paper_setting(budget)
+            else f"The paper's numbers apply to the `paper` preset; this run used `{budget.preset}`.",
+            "",
+            _failures(records),
+        ]
+        return StudyReport("\n".join(md), table, files, [])
+
+    def _figure(self, points, budget, out_dir, quick, metric, stem, ylabel) -> list[Path]:
+        plt = pyplot()
+        panels = self.panels(budget)
+        fig, axes = plt.subplots(
+            1, len(panels), figsize=(5.6 * len(panels), 4.4), sharey=True, squeeze=False
+        )
+        for ax, (title, filt) in zip(axes[0], panels, strict=True):
+            for name in budget.methods:
+                m = METHODS[name]
+                field_name = metric
+                label = m.label
+                if m.kind == "bound":
+                    field_name = "bound_aoi" if metric == "average_aoi" else "bound"
+                    label = m.label + (" (AoI term)" if metric == "average_aoi" else " (P1)")
+                xs, mean, lo, hi = _series(points, name, field_name, filt)
+                if not xs:
+                    continue
+                ax.plot(xs, mean, color=m.color, marker=m.marker, ls=m.linestyle, label=label, ms=5)
+                if np.any(np.isfinite(lo)):
+                    ax.fill_between(xs, lo, hi, color=m.color, alpha=0.18, lw=0)
+            if metric == "average_aoi" and _paper_setting(budget):
+                self._mark_paper(ax, filt, budget)
+            ax.set_ylim(bottom=0.0)  # AoI and P1 are positive; a wide band is cut at 0
+            ax.set_title(title)
+            ax.set_xlabel(self.x_label)
+            ax.grid(alpha=0.3)
+        axes[0][0].set_ylabel(ylabel)
+        handles, labels = [], []
+        for ax in axes[0]:
+            for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+                if lab not in labels:
+                    handles.append(h)
+                    labels.append(lab)
+        fig.legend(handles, labels, loc="upper center", ncol=min(5, len(labels)), fontsize=8,
+                   bbox_to_anchor=(0.5, 1.0), frameon=False)  # fmt: skip
+        fig.tight_layout(rect=(0, 0.05 if quick else 0, 1, 0.86))
+        if quick:
+            mark_quick(fig, quick_note(budget))
+        return save_figure(fig, out_dir, stem)
+
+    def _mark_paper(self, ax, filt, budget) -> None:
+        pass
+
+    def _tables(self, points, budget):
+        rows = []
+        headers = [*self.row_tags, *[METHODS[m].label for m in budget.methods]]
+        for key in sorted(points["settings"], key=self._order(budget)):
+            row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
+            for name in budget.methods:
+                field_name = "bound_aoi" if METHODS[name].kind == "bound" else "average_aoi"
+                st = summary(points["values"].get((key, name, field_name), []))
+                if st["n"] == 0:
+                    row.append("n/a")
+                else:
+                    row.append(_pm(st["mean"], st["ci95"]))
+            rows.append(row)
+        table = markdown_table(headers, rows)
+        md = [
+            "Average AoI, mean ± 95% CI half-width over seeds (bound: scheduling bound of the"
+            " AoI term):",
+            "",
+            table,
+        ]
+        return table, md
+
+    def _paper_section(self, points, budget) -> str:
+        return ""
+
+    def _order(self, budget):
+        return lambda key: key
+
+
+def _pm(mean: float, ci: float) -> str:
+    """``mean ± ci`` (4 and 2 significant digits); just the mean when ci is unknown."""
+    if not math.isfinite(ci):
+        return f"{mean:.4g}"
+    if ci <= 1e-9 * max(1.0, abs(mean)):
+        ci = 0.0
+    return f"{mean:.4g} ± {ci:.2g}"
+
+
+def _paper_setting(budget) -> bool:
+    """Whether the budget is on the paper's scenario, where the paper's numbers apply."""
+    return budget.preset == "paper"
+
+
+def _doc_summary(budget) -> str:
+    return (
+        f"Preset `{budget.preset}`; {budget.seeds} seed(s) per point (instance seed = training"
+        f" seed); learners trained for {budget.episodes} episodes ({budget.envs} in parallel),"
+        f" greedy policy scored; random walk scored over {budget.eval_episodes} episodes."
+        " Bands: 95% confidence interval of the mean over seeds. Bound: scheduling bound"
+        " (with zeta = 0 for the average AoI)."
+    )
+
+
+def _collect(records, x_name: str) -> dict:
+    """``{"values": {(setting, method, field): [values over seeds]}, "settings": set}``."""
+    values: dict[tuple, list[float]] = defaultdict(list)
+    settings = set()
+    for rec in records:
+        if rec.get("status") != "ok":
+            continue
+        tags = rec["params"].get("tags", {})
+        key = _setting_key(tags, x_name)
+        settings.add(key)
+        for field_name in ("average_aoi", "objective", "bound", "bound_aoi"):
+            v = (rec.get("result") or {}).get(field_name)
+            if v is not None:
+                values[(key, rec["params"]["method"], field_name)].append(float(v))
+    return {"values": dict(values), "settings": settings, "x_name": x_name}
+
+
+def _setting_key(tags: dict, x_name: str) -> tuple:
+    if x_name == "rate_mbps":
+        return (tags.get("duplex"), tags.get("rate_mbps"))
+    return (tags.get("uavs"),)
+
+
+def _series(points, name, field_name, filt):
+    xs, mean, lo, hi = [], [], [], []
+    for key in sorted(points["settings"], key=lambda k: k[-1]):
+        if "duplex" in filt and key[0] != filt["duplex"]:
+            continue
+        vals = points["values"].get((key, name, field_name))
+        if not vals:
+            continue
+        st = summary(vals)
+        xs.append(key[-1])
+        mean.append(st["mean"])
+        ci = st["ci95"]
+        lo.append(st["mean"] - ci if math.isfinite(ci) else math.nan)
+        hi.append(st["mean"] + ci if math.isfinite(ci) else math.nan)
+    return xs, np.array(mean), np.array(lo), np.array(hi)
+
+
+class RateStudy(_Sweep):
+    name = "fig-rate"
+    help = "average AoI against the rate, half and full duplex, U = 10 (paper Fig. Rate)"
+    budget_class = RateBudget
+    x_name = "rate_mbps"
+    x_label = "transmission rate R_T (Mbps)"
+    stem = "fig-rate"
+    row_tags = ("duplex", "rate Mbps")
+
+    def settings(self, budget: RateBudget):
+        out = []
+        for d in budget.duplex:
+            for r in budget.rates_mbps:
+                overrides = {"uavs": budget.uavs, "rate": float(r) * 1e6, "duplex": d}
+                tags = {"duplex": d, "rate_mbps": float(r), "uavs": budget.uavs}
+                out.append((f"{d}-R{float(r):g}", overrides, tags))
+        return out
+
+    def _order(self, budget: RateBudget):
+        rank = {d: k for k, d in enumerate(budget.duplex)}
+        return lambda key: (rank.get(key[0], len(rank)), key[1])
+
+    def panels(self, budget: RateBudget):
+        return [(f"{d} duplex, U = {budget.uavs}", {"duplex": d}) for d in budget.duplex]
+
+    def _mark_paper(self, ax, filt, budget) -> None:
+        d = filt.get("duplex")
+        if d in PAPER_D_BEATS_RW:
+            ax.axvline(PAPER_D_BEATS_RW[d], color="tab:green", ls=":", lw=1.0,
+                       label="paper: D-MARL beats RW above this rate")  # fmt: skip
+        if d == "full" and budget.uavs == 10:
+            ax.plot([31.25], [PAPER_CO_MARL[10]], marker="*", ms=14, color="tab:blue",
+                    mec="black", ls="none", label="paper: Co-MARL")  # fmt: skip
+
+    def _paper_section(self, points, budget) -> str:
+        vals = points["values"].get((("full", 31.25), "co-marl", "average_aoi"))
+        here = "n/a" if not vals or budget.uavs != 10 else f"{summary(vals)['mean']:.4g}"
+        lines = [
+            "## Beside the paper",
+            "",
+            markdown_table(
+                ["quantity", "paper", "here"],
+                [["Co-MARL average AoI, full duplex, 31.25 Mbps, U = 10", "1.9", here]]
+                + [
+                    [
+                        f"rate above which D-MARL beats RW, {d} duplex (Mbps)",
+                        f"{r:g}",
+                        _crossing(points, d),
+                    ]
+                    for d, r in PAPER_D_BEATS_RW.items()
+                ],  # fmt: skip
+            ),
+        ]
+        return "\n".join(lines)
+
+
+def _crossing(points, duplex: str) -> str:
+    """The lowest rate from which on D-MARL's mean AoI stays below RW's, or n/a."""
+    rates = sorted(k[1] for k in points["settings"] if k[0] == duplex)
+    below = []
+    for r in rates:
+        d = points["values"].get(((duplex, r), "d-marl", "average_aoi"))
+        w = points["values"].get(((duplex, r), "random-walk", "average_aoi"))
+        if not d or not w:
+            return "n/a"
+        below.append(np.mean(d) < np.mean(w))
+    if not below:
+        return "n/a"
+    if all(below):
+        return f"<= {rates[0]:g} (beats RW at every rate)"
+    if not below[-1]:
+        return "never (within the rates run)"
+    k = len(below) - 1
+    while k > 0 and below[k - 1]:
+        k -= 1
+    return f"{rates[k - 1]:g}..{rates[k]:g}"
+
+
+class UavStudy(_Sweep):
+    name = "fig-uavs"
+    help = "average AoI against U = 1..10, full duplex, 31.25 Mbps (paper Fig. Number_UAVs)"
+    budget_class = UavBudget
+    x_name = "uavs"
+    x_label = "number of UAVs U"
+    stem = "fig-uavs"
+    row_tags = ("U",)
+
+    def settings(self, budget: UavBudget):
+        out = []
+        for u in budget.uavs:
+            overrides = {
+                "uavs": int(u),
+                "rate": float(budget.rate_mbps) * 1e6,
+                "duplex": budget.duplex,
+            }
+            tags = {"uavs": int(u), "rate_mbps": float(budget.rate_mbps), "duplex": budget.duplex}
+            out.append((f"U{int(u)}", overrides, tags))
+        return out
+
+    def panels(self, budget: UavBudget):
+        return [(f"{budget.duplex} duplex, {budget.rate_mbps:g} Mbps", {})]
+
+    def _mark_paper(self, ax, filt, budget) -> None:
+        if budget.duplex != "full" or budget.rate_mbps != 31.25:
+            return
+        xs = list(PAPER_CO_MARL)
+        ax.plot(xs, [PAPER_CO_MARL[u] for u in xs], marker="*", ms=14, color="tab:blue",
+                mec="black", ls="none", label="paper: Co-MARL")  # fmt: skip
+
+    def _paper_section(self, points, budget) -> str:
+        rows = []
+        for u, paper in PAPER_CO_MARL.items():
+            vals = points["values"].get(((u,), "co-marl", "average_aoi"))
+            bound = points["values"].get(((u,), "scheduling-bound", "bound_aoi"))
+            rows.append(
+                [
+                    f"Co-MARL average AoI, U = {u}",
+                    f"{paper:g}",
+                    "n/a" if not vals else f"{summary(vals)['mean']:.4g}",
+                    "n/a" if not bound else f"{summary(bound)['mean']:.4g}",
+                ]
+            )
+        return "\n".join(
+            [
+                "## Beside the paper",
+                "",
+                markdown_table(["quantity", "paper", "here", "AoI bound here"], rows),
+                "",
+                "The paper also reports the order Co-MARL < PCo-MARL < D-MARL < RW and that"
+                " C-RL does not converge beyond U = 3 (here C-RL runs only where its joint"
+                f" action space fits, U <= 3 at C = 12, and at U in {list(budget.crl_uavs)}).",
+            ]
+        )
+
+
+STUDIES = {"fig-rate": RateStudy(), "fig-uavs": UavStudy()}

@@ -1,0 +1,282 @@
+"""The computations a study cell can run: each a function ``task(params: dict) -> dict``.
+
+Every task builds its instance from an *instance spec* (:func:`instance_spec`: a preset, field
+overrides and a seed), so a cell carries everything it needs and nothing else, and every
+objective is P1 as the simulator scores it (mean over the T frames of AoI term + power term).
+Tasks run in worker processes: each imports what it needs (torch only for learners).
+
+=====================  =========================================================================
+task                   what it returns (besides ``instance_digest`` and ``n_clusters``)
+=====================  =========================================================================
+``policy``             a registered policy (``greedy``, ``graph``, ``mpc``, ``round-robin``,
+                       ``random-walk``, ...) scored over ``episodes`` episodes: ``objective``,
+                       ``average_aoi``, ``power_term`` (and their 95% CIs), optional ``plan``
+``learner``            a DQN scheme trained for ``train.episodes`` episodes, then its greedy
+                       policy scored like ``policy``; ``train_wall_s``, ``frames_per_s``, a
+                       learning ``curve``
+``milp``               the exact optimum (:func:`aoi_opt.milp.solve_milp`): ``status``,
+                       ``objective``, ``bound``, ``gap``, ``nodes``, ``solve_time_s``
+``lp``                 the LP relaxation's ``bound`` (:func:`aoi_opt.milp.solve_lp_relaxation`)
+``scheduling-bound``   :func:`aoi_opt.bounds.scheduling_bound` on P1 (``bound``) and on the AoI
+                       term alone (``bound_aoi``: the same instance with ``zeta = 0``, a valid
+                       lower bound on any policy's average AoI)
+``complexity``         one row of Table II (:mod:`rl.complexity`): ``macs_per_decision``,
+                       ``episode_time_s``, ``signalling``
+=====================  =========================================================================
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from aoi_opt.errors import AoiOptError
+from aoi_opt.instance import Instance, make_instance
+from aoi_opt.plan import Plan, evaluate_plan
+from aoi_opt.policy import evaluate_policy
+from aoi_opt.scenario import Scenario
+from aoi_opt.simulator import SwarmSimulator
+
+__all__ = [
+    "TASKS",
+    "instance_spec",
+    "build_instance",
+    "make_study_policy",
+    "rollout_plan",
+    "policy_task",
+    "learner_task",
+    "milp_task",
+    "lp_task",
+    "bound_task",
+    "complexity_task",
+]
+
+#: Policies not (yet) registered under ``aoi_opt.policies`` but known to the studies.
+_FALLBACK_POLICIES = {"mpc": "baselines.mpc:RecedingHorizon"}
+
+
+# ---------------------------------------------------------------------- instances
+def instance_spec(preset: str = "small", seed: int = 0, **overrides: Any) -> dict[str, Any]:
+    """JSON spec of an instance: ``Scenario.preset(preset, **overrides)`` realised with ``seed``."""
+    return {"preset": preset, "overrides": dict(overrides), "seed": int(seed)}
+
+
+def build_instance(spec: dict[str, Any], **extra_overrides: Any) -> Instance:
+    """The instance of an :func:`instance_spec` (``extra_overrides`` applied last)."""
+    scenario = Scenario.preset(spec["preset"], **{**spec.get("overrides", {}), **extra_overrides})
+    return make_instance(scenario, seed=int(spec.get("seed", 0)))
+
+
+def _about(inst: Instance) -> dict[str, Any]:
+    s = inst.scenario
+    return {
+        "instance_digest": inst.digest,
+        "n_clusters": int(s.n_clusters),
+        "cluster_size": int(s.cluster_size),
+        "uavs": int(s.uavs),
+        "horizon": int(s.horizon),
+    }
+
+
+# ---------------------------------------------------------------------- policies
+def make_study_policy(name: str, instance: Instance, **options: Any):
+    """A registered policy; ``mpc`` falls back to :class:`baselines.mpc.RecedingHorizon`."""
+    from aoi_opt.registry import make_policy, policy_names
+
+    if name not in policy_names() and name in _FALLBACK_POLICIES:
+        from .runner import resolve_task  # the same "module:attr" import
+
+        return resolve_task(_FALLBACK_POLICIES[name])(instance, **options)
+    return make_policy(name, instance, **options)
+
+
+def rollout_plan(policy, instance: Instance, seed: int = 0) -> Plan:
+    """One episode of ``policy`` at batch 1 written down as a :class:`~aoi_opt.plan.Plan`."""
+    sim = SwarmSimulator(instance)
+    policy.reset(sim, 1, np.random.default_rng(seed))
+    state = sim.reset(1)
+    moves = np.empty((sim.horizon, sim.n_uavs), dtype=np.int64)
+    clusters = np.empty_like(moves)
+    for t in range(sim.horizon):
+        m, k = policy.act(state)
+        out = sim.step(state, m, k)
+        policy.observe(out)
+        moves[t], clusters[t] = np.asarray(m)[0], np.asarray(k)[0]
+        state = out.state
+    return Plan(moves, clusters, instance_digest=instance.digest, meta={"method": policy.name})
+
+
+def _plan_dict(instance: Instance, plan: Plan) -> dict[str, Any]:
+    score = evaluate_plan(instance, plan)
+    return {
+        "moves": plan.moves.tolist(),
+        "clusters": plan.clusters.tolist(),
+        "objective": score.objective,
+        "average_aoi": score.average_aoi,
+        "aoi_terms": np.asarray(score.aoi_terms).tolist(),
+        "power_terms": np.asarray(score.power_terms).tolist(),
+    }
+
+
+def _score(policy, inst: Instance, params: dict) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    score = evaluate_policy(
+        policy,
+        inst,
+        episodes=int(params.get("episodes", 100)),
+        batch_size=int(params.get("batch_size", 1024)),
+        seed=int(params.get("eval_seed", params.get("seed", 0))),
+    )
+    out = {
+        **score.to_dict(),
+        "eval_wall_s": time.perf_counter() - t0,
+    }
+    out.pop("policy", None)
+    if params.get("return_plan"):
+        out["plan"] = _plan_dict(inst, rollout_plan(policy, inst, int(params.get("seed", 0))))
+    return out
+
+
+def policy_task(params: dict) -> dict:
+    """Score a registered policy: ``method``, ``instance``, ``options``, ``episodes``, ``seed``."""
+    inst = build_instance(params["instance"])
+    policy = make_study_policy(params["method"], inst, **params.get("options", {}))
+    return {**_about(inst), **_score(policy, inst, params)}
+
+
+def learner_task(params: dict) -> dict:
+    """Train a DQN scheme, then score its greedy policy.
+
+    Parameters (keys of ``params``): ``method`` (scheme), ``instance``, ``seed`` (training
+    seed), ``train`` (:class:`rl.config.TrainConfig` fields, e.g. ``episodes``, ``envs``),
+    ``dqn`` (:class:`rl.config.DQNConfig` fields), ``episodes`` (evaluation episodes),
+    ``eval_seed``, ``return_plan``.
+    """
+    import torch
+
+    from rl.config import DQNConfig, TrainConfig
+    from rl.trainer import Trainer
+
+    inst = build_instance(params["instance"])
+    train = {"threads": 1, **params.get("train", {})}
+    config = TrainConfig(scheme=params["method"], seed=int(params.get("seed", 0)), **train)
+    dqn = DQNConfig(**params.get("dqn", {}))
+    torch.set_num_threads(config.threads)
+    trainer = Trainer(inst, config, dqn)
+    t0 = time.perf_counter()
+    result = trainer.train(progress=False, evaluate=False)
+    train_wall = time.perf_counter() - t0
+    if result.interrupted:
+        raise KeyboardInterrupt
+    rows = result.rows
+    step = max(1, len(rows) // 200)
+    curve = {
+        "episodes": [r["episodes"] for r in rows[::step]],
+        "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
+        "train_objective": [r["train_objective"] for r in rows[::step]],
+    }
+    return {
+        **_about(inst),
+        **_score(trainer.policy(), inst, params),
+        "train_episodes": result.episodes_done,
+        "train_wall_s": train_wall,
+        "frames_per_s": result.frames_per_s,
+        "curve": curve,
+    }
+
+
+# ---------------------------------------------------------------------- references
+def milp_task(params: dict) -> dict:
+    """Exact optimum by the MILP: ``instance``, ``time_limit``, ``rel_gap``, ``return_plan``."""
+    from aoi_opt.milp import solve_milp
+
+    inst = build_instance(params["instance"])
+    res = solve_milp(
+        inst,
+        time_limit=params.get("time_limit"),
+        rel_gap=float(params.get("rel_gap", 1e-9)),
+        threads=int(params.get("threads", 1)),
+    )
+    out = {
+        **_about(inst),
+        "status": res.status,
+        "objective": res.objective,
+        "bound": res.bound,
+        "gap": res.gap,
+        "nodes": res.nodes,
+        "solve_time_s": res.solve_time_s,
+    }
+    if res.plan is not None:
+        score = evaluate_plan(inst, res.plan)
+        out["average_aoi"] = score.average_aoi
+        out["power_term"] = score.mean_power_term
+        if params.get("return_plan"):
+            out["plan"] = _plan_dict(inst, res.plan)
+    return out
+
+
+def lp_task(params: dict) -> dict:
+    """Lower bound of the MILP's LP relaxation: ``instance``, ``time_limit``."""
+    from aoi_opt.milp import solve_lp_relaxation
+
+    inst = build_instance(params["instance"])
+    res = solve_lp_relaxation(inst, time_limit=params.get("time_limit"))
+    if res.bound is None:
+        raise AoiOptError(f"LP relaxation proved no bound (status {res.status})")
+    return {
+        **_about(inst),
+        "status": res.status,
+        "bound": res.bound,
+        "solve_time_s": res.solve_time_s,
+    }
+
+
+def bound_task(params: dict) -> dict:
+    """Scheduling bound on P1 and on the AoI term alone (``zeta = 0``): ``instance``."""
+    from aoi_opt.bounds import scheduling_bound
+
+    inst = build_instance(params["instance"])
+    t0 = time.perf_counter()
+    p1 = scheduling_bound(inst)
+    aoi = scheduling_bound(build_instance(params["instance"], zeta=0.0))
+    return {
+        **_about(inst),
+        "status": p1.status,
+        "bound": p1.bound,
+        "bound_aoi": aoi.bound,
+        "solve_time_s": time.perf_counter() - t0,
+    }
+
+
+def complexity_task(params: dict) -> dict:
+    """One Table II row: ``method`` (a scheme or ``random-walk``), ``instance``, ``repeats``."""
+    import torch
+
+    from rl import complexity
+
+    torch.set_num_threads(int(params.get("threads", 1)))
+    inst = build_instance(params["instance"])
+    repeats = int(params.get("repeats", 20))
+    name = params["method"]
+    if name == "random-walk":
+        policy = make_study_policy("random-walk", inst)
+        seconds = complexity.episode_time(policy, inst, repeats, seed=int(params.get("seed", 0)))
+        row = {"macs_per_decision": 0, "episode_time_s": seconds}
+        row["signalling"] = complexity.signalling("rw", inst.scenario.uavs)
+    else:
+        row = complexity.scheme_complexity(name, inst, repeats=repeats).to_dict()
+        row.pop("scheme", None)
+    return {**_about(inst), **row}
+
+
+#: Task name -> function, as cells name them.
+TASKS = {
+    "policy": policy_task,
+    "learner": learner_task,
+    "milp": milp_task,
+    "lp": lp_task,
+    "scheduling-bound": bound_task,
+    "complexity": complexity_task,
+}

@@ -1,0 +1,106 @@
+"""``aoi-opt train`` / ``aoi-opt evaluate`` through their parser functions."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from aoi_opt.errors import AoiOptError
+from rl.cli import EVALUATE, TRAIN, add_evaluate_parser, add_train_parser
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog="aoi-opt")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_train_parser(sub)
+    add_evaluate_parser(sub)
+    return parser
+
+
+def _run(argv):
+    args = _parser().parse_args(argv)
+    return args._run(args)
+
+
+TRAIN_ARGS = [
+    "train",
+    "--scheme",
+    "pco-marl",
+    "--scenario",
+    "small",
+    "--uavs",
+    "2",
+    "--horizon",
+    "6",
+    "--episodes",
+    "16",
+    "--envs",
+    "8",
+    "--eval-episodes",
+    "3",
+    "--hidden",
+    "16",
+    "16",
+    "--learning-starts",
+    "40",
+    "--batch-size",
+    "16",
+    "--replay-size",
+    "300",
+    "--double",
+    "--updates-per-frame",
+    "1/4",
+    "--no-progress",
+]
+
+
+def test_train_evaluate_and_resume(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert _run([*TRAIN_ARGS, "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["episodes_done"] == 16 and summary["final_eval"]["illegal_moves"] == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["dqn_config"]["double"] is True and cfg["dqn_config"]["hidden"] == [16, 16]
+    assert cfg["dqn_config"]["updates_per_frame"] == 0.25
+    assert cfg["scenario"]["uavs"] == 2 and cfg["scenario"]["horizon"] == 6
+
+    # A second train into the same folder must say --resume; --resume raises the budget.
+    with pytest.raises(AoiOptError, match="--resume"):
+        _run([*TRAIN_ARGS, "--out", str(out)])
+    assert _run(["train", "--resume", "--out", str(out), "--episodes", "24", "--no-progress"]) == 0
+    assert "24/24 episodes" in capsys.readouterr().out
+    with pytest.raises(AoiOptError, match="learner settings"):
+        _run(["train", "--resume", "--out", str(out), "--lr", "0.1", "--no-progress"])
+    with pytest.raises(AoiOptError, match="instance"):
+        _run(["train", "--resume", "--out", str(out), "--uavs", "3", "--no-progress"])
+
+    ckpt = str(out / "checkpoint.pt")
+    assert (
+        _run(
+            [
+                "evaluate",
+                "--checkpoint",
+                ckpt,
+                "--episodes",
+                "4",
+                "--compare",
+                "round-robin",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["policy"] for r in rows] == ["pco-marl", "round-robin"]
+    assert _run(["evaluate", "--checkpoint", str(out / "policy.pt"), "--episodes", "4"]) == 0
+    table = capsys.readouterr().out
+    assert "pco-marl" in table and "P1 objective" in table
+
+
+def test_train_needs_a_scheme_and_commands_are_exported():
+    with pytest.raises(AoiOptError, match="--scheme"):
+        _run(["train", "--scenario", "tiny", "--no-progress"])
+    assert TRAIN.name == "train" and EVALUATE.name == "evaluate"
+    assert callable(TRAIN.add_arguments) and callable(EVALUATE.run)

@@ -1,0 +1,49 @@
+"""Learning works: Co-MARL and PCo-MARL beat round robin and the random walk on P1.
+
+Instance: the ``small`` preset (5 x 5 cells, one no-fly cell, 2 UAVs, 4 clusters of 25
+devices, T = 12, A_max = 6). Round robin hovers at the BS cell and serves the clusters in turn
+(average AoI 1.5, the best possible here, but it pays the power of serving every cluster from
+the centre): P1 = 1.905; the random walk: P1 = 2.73. A learner must schedule as well as round
+robin and also fly to where serving is cheap. Budget: 4 000 episodes (48 000 frames) with 16
+gradient steps of 128 transitions per batched frame of 64 episodes, about half a minute per
+scheme here. Over training seeds 0-5 both schemes reach 1.75-1.77 (the 2-cycle optimum
+of this instance is about 1.748); the test asks for 5% below round robin and 25% below the
+random walk.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from aoi_opt import evaluate_policy
+from baselines.random_walk import RandomWalk
+from baselines.round_robin import RoundRobin
+from rl.config import DQNConfig, TrainConfig
+from rl.trainer import Trainer
+
+BUDGET = TrainConfig(episodes=4000, envs=64, seed=0, eval_episodes=10)
+LEARNER = DQNConfig(learning_starts=500, updates_per_frame=0.25, target_period=200)
+
+
+@pytest.fixture(scope="module")
+def baseline_scores(small_instance):
+    return {
+        p.name: evaluate_policy(p, small_instance, episodes=200, seed=0).objective
+        for p in (RoundRobin(), RandomWalk())
+    }
+
+
+@pytest.mark.parametrize("scheme", ["co-marl", "pco-marl"])
+def test_learned_scheme_beats_round_robin_and_random_walk(scheme, small_instance, baseline_scores):
+    trainer = Trainer(small_instance, BUDGET.replace(scheme=scheme), LEARNER)
+    result = trainer.train(progress=False)
+    score = result.final_eval
+    assert score.illegal_moves == 0
+    assert score.objective < 0.95 * baseline_scores["round-robin"], (
+        score.to_dict(),
+        baseline_scores,
+    )
+    assert score.objective < 0.75 * baseline_scores["random-walk"], (
+        score.to_dict(),
+        baseline_scores,
+    )

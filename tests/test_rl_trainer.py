@@ -1,0 +1,144 @@
+"""Training runs are reproducible: same seed same run; a resumed run equals the uninterrupted one."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from aoi_opt import Scenario, make_instance
+from rl.checkpoint import load_checkpoint, save_checkpoint
+from rl.config import DQNConfig, TrainConfig
+from rl.errors import CheckpointError, RLConfigError
+from rl.trainer import METRIC_FIELDS, Trainer
+
+DQN = DQNConfig(
+    hidden=(16, 16),
+    learning_starts=48,
+    batch_size=16,
+    updates_per_frame=0.25,
+    target_period=5,
+    replay_size=500,
+)
+
+
+@pytest.fixture(scope="module")
+def inst():
+    return make_instance(Scenario.preset("small", uavs=2, horizon=6), seed=1)
+
+
+def _cfg(scheme, **kw):
+    base = dict(scheme=scheme, episodes=24, envs=4, seed=3, eval_episodes=4, threads=1)
+    return TrainConfig(**{**base, **kw})
+
+
+def _params(trainer):
+    return [p.detach().clone() for p in trainer.learner.online.parameters()]
+
+
+def _same(a, b):
+    return all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+@pytest.mark.parametrize("scheme", ["co-marl", "pco-marl", "d-marl", "c-rl"])
+def test_same_seed_same_run_and_resume_equals_uninterrupted(scheme, inst, tmp_path):
+    full = Trainer(inst, _cfg(scheme), DQN)
+    full.train(progress=False, evaluate=False)
+    again = Trainer(inst, _cfg(scheme), DQN)
+    again.train(progress=False, evaluate=False)
+    assert full.learner.updates > 0
+    assert _same(_params(full), _params(again))
+    other = Trainer(inst, _cfg(scheme, seed=4), DQN)
+    other.train(progress=False, evaluate=False)
+    assert not _same(_params(full), _params(other))
+
+    # Evaluations and checkpoints draw nothing from the training streams.
+    out = tmp_path / scheme
+    first = Trainer(inst, _cfg(scheme, out_dir=str(out), eval_every=8, checkpoint_every=8), DQN)
+    result = first.train(progress=False, stop_after=12)
+    assert result.interrupted and result.episodes_done == 12
+    ckpt = load_checkpoint(out / "checkpoint.pt")
+    assert ckpt["progress"]["episodes_done"] == 12 and ckpt["exact"]
+    resumed = Trainer.resume(out / "checkpoint.pt")
+    assert resumed.episodes_done == 12
+    resumed.train(progress=False)
+    assert resumed.frames == full.frames and resumed.learner.updates == full.learner.updates
+    assert _same(_params(resumed), _params(full))
+    assert all(
+        torch.equal(a, b)
+        for a, b in zip(
+            resumed.learner.target.parameters(), full.learner.target.parameters(), strict=True
+        )
+    )
+    assert torch.equal(resumed.replay.obs, full.replay.obs)
+    assert resumed.rng.bit_generator.state == full.rng.bit_generator.state
+
+
+def test_ctrl_c_finishes_the_batch_writes_a_checkpoint_and_resumes_exactly(
+    inst, tmp_path, monkeypatch
+):
+    full = Trainer(inst, _cfg("co-marl"), DQN)
+    full.train(progress=False, evaluate=False)
+    out = tmp_path / "run"
+    tr = Trainer(inst, _cfg("co-marl", out_dir=str(out)), DQN)
+    original = Trainer.play_batch
+    calls = {"n": 0}
+
+    def play_and_interrupt(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the middle of the second batch
+        return original(self, batch)
+
+    monkeypatch.setattr(Trainer, "play_batch", play_and_interrupt)
+    result = tr.train(progress=False, evaluate=False)
+    monkeypatch.setattr(Trainer, "play_batch", original)
+    assert result.interrupted and result.episodes_done == 8
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    resumed = Trainer.resume(out / "checkpoint.pt")
+    resumed.train(progress=False, evaluate=False)
+    assert _same(_params(resumed), _params(full))
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert [int(r["episodes"]) for r in rows] == [4, 8, 12, 16, 20, 24]
+
+
+def test_run_folder_holds_config_metrics_and_policy(inst, tmp_path):
+    out = tmp_path / "run"
+    tr = Trainer(inst, _cfg("d-marl", out_dir=str(out), eval_every=12), DQN)
+    result = tr.train(progress=False)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["scheme"] == "d-marl" and cfg["instance_digest"] == inst.digest
+    assert DQNConfig.from_dict(cfg["dqn_config"]) == DQN
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert list(rows[0]) == list(METRIC_FIELDS) and len(rows) == 6
+    evals = [r for r in rows if r["eval_objective"]]
+    assert [int(r["episodes"]) for r in evals] == [12, 24]
+    assert float(evals[-1]["eval_objective"]) == pytest.approx(result.final_eval.objective)
+    policy_file = load_checkpoint(out / "policy.pt")
+    assert policy_file["replay"] is None
+    with pytest.raises(CheckpointError):
+        Trainer.resume(out / "policy.pt")
+    assert result.frames_per_s > 0 and np.isfinite(float(rows[-1]["loss"]))
+
+
+def test_bad_checkpoints_and_settings_are_refused(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError):
+        load_checkpoint(bad)
+    save_checkpoint(tmp_path / "v.pt", {"scheme": "x"})
+    with pytest.raises(CheckpointError, match="missing"):
+        load_checkpoint(tmp_path / "v.pt")
+    with pytest.raises(CheckpointError):
+        load_checkpoint(tmp_path / "absent.pt")
+    with pytest.raises(RLConfigError, match="gamma"):
+        DQNConfig(gamma=1.0)
+    with pytest.raises(RLConfigError, match="scheme"):
+        TrainConfig(scheme="dqn")
+    with pytest.raises(RLConfigError, match="nope"):
+        DQNConfig.from_dict({"nope": 1})

@@ -1,0 +1,288 @@
+"""Tests of the study runner and the studies: cells, executors, resume, failures, outputs, CLI.
+
+The counting tasks below are module-level functions so that worker processes (spawned, with
+this folder on their ``sys.path``) can import them by name.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pickle
+from pathlib import Path
+
+import pytest
+
+from aoi_opt import __version__
+from aoi_opt import cli as aoi_cli
+from aoi_opt.errors import AoiOptError
+from studies.base import STUDY_MODULES, StudyOptions, get_study, run_study
+from studies.cells import Cell
+from studies.check import check_outputs
+from studies.optimality_gap import instance_optima
+from studies.runner import LocalExecutor, make_executor, run_cell, run_cells
+
+
+# ---------------------------------------------------------------------- helper tasks
+def counting_task(params: dict) -> dict:
+    """Append one line to ``params["log"]`` per execution; fail or stop on request."""
+    with open(params["log"], "a") as fh:
+        fh.write(f"{params['i']}\n")
+    if params["i"] in params.get("fail", []):
+        raise ValueError(f"boom at {params['i']}")
+    if params["i"] == 2 and Path(params.get("stop_file", "/nonexistent")).exists():
+        raise KeyboardInterrupt
+    if params["i"] in params.get("die", []):
+        os._exit(3)
+    return {"square": params["i"] ** 2}
+
+
+def _cells(log: Path, n: int, **extra) -> list[Cell]:
+    return [
+        Cell.make("count", f"c/{i}", "test_studies:counting_task", i=i, log=str(log), **extra)
+        for i in range(n)
+    ]
+
+
+def _executions(log: Path) -> list[int]:
+    return [int(x) for x in log.read_text().split()] if log.exists() else []
+
+
+# ---------------------------------------------------------------------- cells
+def test_cell_is_frozen_canonical_and_picklable():
+    a = Cell.make("s", "m/x", "policy", b=[1, 2], a={"y": 1.0, "x": (3, 4)})
+    b = Cell.make("s", "m/x", "policy", a={"x": [3, 4], "y": 1.0}, b=(1, 2))
+    assert a == b and hash(a) == hash(b) and a.digest == b.digest
+    assert pickle.loads(pickle.dumps(a)) == a
+    with pytest.raises(AttributeError):
+        a.key = "other"  # frozen
+    p = a.params
+    p["a"]["y"] = 99.0  # a copy: the cell is unchanged
+    assert a.params["a"]["y"] == 1.0
+    c = Cell.make("s", "m/x", "policy", a={"x": [3, 4], "y": 2.0}, b=(1, 2))
+    assert c.digest != a.digest and c.filename != a.filename
+    with pytest.raises(ValueError, match="cell key"):
+        Cell.make("s", "bad key!", "policy")
+
+
+def test_run_cell_records_config_version_and_result(tmp_path):
+    log = tmp_path / "log"
+    rec = run_cell(_cells(log, 3)[2])
+    assert rec["status"] == "ok" and rec["result"] == {"square": 4}
+    assert rec["aoi_opt_version"] == __version__
+    assert rec["params"]["i"] == 2 and rec["key"] == "c/2" and rec["wall_s"] >= 0
+    json.dumps(rec)  # JSON-able
+
+
+# ---------------------------------------------------------------------- runner
+def test_resume_skips_finished_cells(tmp_path):
+    log, out = tmp_path / "log", tmp_path / "out"
+    first = run_cells(
+        _cells(log, 4), out, LocalExecutor(jobs=1), progress=False, log=lambda s: None
+    )
+    assert first.ran == 4 and first.reused == 0 and _executions(log) == [0, 1, 2, 3]
+    assert len(list((out / "cells").glob("*.json"))) == 4
+    # A sweep grown by two cells runs only the two new ones.
+    again = run_cells(
+        _cells(log, 6), out, LocalExecutor(jobs=1), progress=False, log=lambda s: None
+    )
+    assert again.ran == 2 and again.reused == 4
+    assert _executions(log) == [0, 1, 2, 3, 4, 5]
+    assert [r["result"]["square"] for r in again.records] == [0, 1, 4, 9, 16, 25]
+
+
+def test_stopped_sweep_resumes_where_it_stopped(tmp_path):
+    log, out, stop = tmp_path / "log", tmp_path / "out", tmp_path / "stop"
+    cells = _cells(log, 5, stop_file=str(stop))
+    stop.touch()  # cell 2 is "Ctrl-C'd" while this file exists
+    with pytest.raises(KeyboardInterrupt):
+        run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
+    assert len(list((out / "cells").glob("*.json"))) == 2  # cells 0 and 1 were kept
+    stop.unlink()
+    resumed = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
+    assert resumed.reused == 2 and resumed.ran == 3
+    assert _executions(log) == [0, 1, 2, 2, 3, 4]  # 0 and 1 ran once; 2 was stopped, then ran
+    assert all(r["status"] == "ok" for r in resumed.records)
+
+
+def test_failing_cell_is_recorded_and_the_others_finish(tmp_path):
+    log, out = tmp_path / "log", tmp_path / "out"
+    cells = _cells(log, 4, fail=[1])
+    summary = run_cells(cells, out, LocalExecutor(jobs=2), progress=False, log=lambda s: None)
+    status = {r["key"]: r["status"] for r in summary.records}
+    assert status == {"c/0": "ok", "c/1": "failed", "c/2": "ok", "c/3": "ok"}
+    assert summary.failed == ["c/1"]
+    bad = json.loads((out / "cells" / cells[1].filename).read_text())
+    assert bad["error"] == "ValueError: boom at 1"
+    assert "Traceback" in bad["traceback"] and "boom at 1" in bad["traceback"]
+    assert bad["result"] is None and bad["aoi_opt_version"] == __version__
+    # Rerun: only the failed cell runs again (and fails again); kept when asked to.
+    n = len(_executions(log))
+    again = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
+    assert again.ran == 1 and len(_executions(log)) == n + 1
+    kept = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, retry_failed=False,
+                     log=lambda s: None)  # fmt: skip
+    assert kept.ran == 0 and kept.failed == ["c/1"]
+
+
+def test_a_dying_worker_costs_only_its_own_cell(tmp_path):
+    log, out = tmp_path / "log", tmp_path / "out"
+    summary = run_cells(_cells(log, 3, die=[1]), out, LocalExecutor(jobs=2), progress=False,
+                        log=lambda s: None)  # fmt: skip
+    status = {r["key"]: r["status"] for r in summary.records}
+    assert status == {"c/0": "ok", "c/1": "failed", "c/2": "ok"}
+    died = next(r for r in summary.records if r["key"] == "c/1")
+    assert "BrokenProcessPool" in died["error"]
+
+
+def test_executor_errors_are_one_clear_line(monkeypatch):
+    with pytest.raises(AoiOptError, match="allowed: local, ray"):
+        make_executor("slurm")
+    with pytest.raises(AoiOptError, match="--address needs --executor ray"):
+        make_executor("local", address="auto")
+    monkeypatch.setitem(__import__("sys").modules, "ray", None)  # as if not installed
+    with pytest.raises(AoiOptError, match=r"pip install 'aoi-opt\[ray\]'"):
+        make_executor("ray")
+
+
+# ---------------------------------------------------------------------- studies
+def test_every_study_builds_unique_cells_at_both_budgets():
+    for name in STUDY_MODULES:
+        study = get_study(name)
+        for quick in (True, False):
+            cells = study.cells(study.budget(StudyOptions(quick=quick)))
+            keys = [c.key for c in cells]
+            assert cells and len(set(keys)) == len(keys), name
+            assert all(c.study == name for c in cells)
+    gap = get_study("optimality-gap")
+    cells = gap.cells(gap.budget(StudyOptions(quick=True)))
+    # quick: 3 U x 1 T x 2 instances; C-RL fits the small preset's 4 clusters up to U = 3
+    assert sum(c.params["method"] == "milp" for c in cells) == 6
+    assert sum(c.params["method"] == "c-rl" for c in cells) == 6 * 2
+    assert sum(c.params["method"] == "greedy" for c in cells) == 6  # deterministic: no seeds
+    uavs = get_study("fig-uavs")
+    crl = [c for c in uavs.cells(uavs.budget(StudyOptions())) if c.params["method"] == "c-rl"]
+    assert {c.params["tags"]["uavs"] for c in crl} == {1, 2, 3}  # (5C)^U fits only to U = 3
+
+
+def test_budget_overrides_are_checked():
+    study = get_study("optimality-gap")
+    b = study.budget(StudyOptions(quick=True, seeds=3, episodes=7, budget=(("uavs", [2]),)))
+    assert (b.seeds, b.episodes, b.uavs, b.horizons) == (3, 7, (2,), (8,))
+    with pytest.raises(AoiOptError, match="unknown budget field"):
+        study.budget(StudyOptions(budget=(("nope", 1),)))
+    with pytest.raises(AoiOptError, match="unknown method"):
+        study.budget(StudyOptions(budget=(("methods", ["magic"]),)))
+
+
+_TINY_GAP = StudyOptions(
+    quick=True,
+    episodes=40,
+    seeds=2,
+    budget=(
+        ("preset", "tiny"),
+        ("uavs", [1]),
+        ("horizons", [4]),
+        ("instance_seeds", [0, 1]),
+        ("eval_episodes", 8),
+        ("methods", ["pco-marl", "greedy", "round-robin", "random-walk", "lp", "scheduling-bound"]),
+    ),
+)
+
+
+def test_tiny_optimality_gap_end_to_end(tmp_path, capsys, study_cli):
+    out = tmp_path / "gap"
+    outcome = run_study(
+        "optimality-gap", _TINY_GAP, out, jobs=2, progress=False, log=lambda s: None
+    )
+    n = len(outcome.summary.records)
+    assert n == 2 * (1 + 2 + 1 + 1 + 2 + 1 + 1) and not outcome.summary.failed
+    assert len(list((out / "cells").glob("*.json"))) == n
+    for stem in ("optimality-gap",):
+        assert (out / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
+    rows = list(csv.DictReader((out / "cells.csv").open()))
+    assert len(rows) == n and all(r["aoi_opt_version"] == __version__ for r in rows)
+    assert all(json.loads(r["config"])["instance"]["preset"] == "tiny" for r in rows)
+    body = json.loads((out / "cells.json").read_text())
+    assert body["aoi_opt_version"] == __version__ and len(body["cells"]) == n
+    md = (out / "results.md").read_text()
+    assert "QUICK RUN" in md and "| method | n | mean gap %" in md and "Scheduling bound" in md
+    # Sane values: bound <= optimum <= every policy, on every instance.
+    optima, missing = instance_optima(outcome.summary.records)
+    assert len(optima) == 2 and not missing and not outcome.report.checks
+    for rec in outcome.summary.records:
+        res, m = rec["result"], rec["params"]["method"]
+        opt = optima[(1, 4, rec["params"]["tags"]["instance_seed"])]
+        if m in ("lp", "scheduling-bound"):
+            assert res["bound"] <= opt + 1e-9
+        elif m != "milp":
+            assert res["objective"] >= opt - 1e-9
+    assert check_outputs(out) == []
+    # The CLI reports on the finished cells without running any.
+    argv = ["optimality-gap", "--report-only", "--out", str(out), "--quick", "--episodes", "40",
+            "--seeds", "2"] + [f"--budget={k}={json.dumps(v)}" for k, v in _TINY_GAP.budget]  # fmt: skip
+    assert study_cli(argv) == 0
+    printed = capsys.readouterr().out
+    assert "QUICK RUN" in printed and "| Greedy | 2 |" in printed and "0 run" in printed
+    (out / "optimality-gap.pdf").unlink()
+    assert any("optimality-gap.pdf" in p for p in check_outputs(out))
+
+
+@pytest.mark.parametrize(
+    "name, budget",
+    [
+        ("fig-uavs", (("preset", "tiny"), ("uavs", [1, 2]),
+                      ("methods", ["round-robin", "random-walk", "greedy", "scheduling-bound"]))),
+        ("fig-rate", (("preset", "tiny"), ("uavs", 1), ("rates_mbps", [25, 35]),
+                      ("methods", ["random-walk", "greedy", "scheduling-bound"]))),
+        ("trajectories", (("preset", "tiny"), ("uavs", 1), ("horizon", 4),
+                          ("methods", ["milp", "greedy", "round-robin"]))),
+        ("table-complexity", (("preset", "tiny"), ("uavs", 1), ("repeats", 1),
+                              ("methods", ["pco-marl", "random-walk"]))),
+    ],
+)  # fmt: skip
+def test_every_study_writes_its_outputs(tmp_path, name, budget):
+    options = StudyOptions(quick=True, seeds=2, budget=(*budget, ("eval_episodes", 4))
+                           if name in ("fig-uavs", "fig-rate") else budget)  # fmt: skip
+    outcome = run_study(name, options, tmp_path, jobs=1, progress=False, log=lambda s: None)
+    assert not outcome.summary.failed, outcome.summary.failed
+    pngs = list(tmp_path.glob("*.png"))
+    assert pngs and all(p.with_suffix(".pdf").exists() for p in pngs)
+    assert (tmp_path / "cells.csv").exists() and (tmp_path / "results.md").exists()
+    assert outcome.report.table.startswith("| ")
+
+
+def test_tiny_study_on_local_ray(tmp_path):
+    pytest.importorskip("ray")
+    options = StudyOptions(
+        quick=True,
+        seeds=1,
+        budget=(("preset", "tiny"), ("uavs", [1]), ("horizons", [4]), ("instance_seeds", [0]),
+                ("methods", ["round-robin", "random-walk", "scheduling-bound"]), ("eval_episodes", 4)),
+    )  # fmt: skip
+    outcome = run_study("optimality-gap", options, tmp_path, executor="ray", jobs=1,
+                        progress=False, log=lambda s: None)  # fmt: skip
+    recs = outcome.summary.records
+    assert len(recs) == 4 and all(r["status"] == "ok" for r in recs)
+    assert not outcome.report.checks
+    assert len({r["pid"] for r in recs}) >= 1 and (tmp_path / "optimality-gap.png").exists()
+
+
+# ---------------------------------------------------------------------- CLI
+@pytest.fixture
+def study_cli(monkeypatch):
+    """``aoi-opt study ...`` through the real CLI (entry point, or added for this test)."""
+    from studies.__main__ import main
+
+    monkeypatch.setattr(aoi_cli, "BUILTIN_COMMANDS", aoi_cli.BUILTIN_COMMANDS)  # undo at teardown
+    return main
+
+
+def test_cli_unknown_study_is_one_line_error(capsys, study_cli):
+    status = study_cli(["no-such-study"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert err.count("\n") == 1 and err.startswith("aoi-opt: error: unknown study 'no-such-study'")
+    assert "optimality-gap" in err and "Traceback" not in err
