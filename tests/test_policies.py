@@ -41,6 +41,8 @@ def test_registry_lists_the_baselines():
 # measured by the benchmarks. The receding-horizon MILP is skipped at paper scale here.
 FAST_OPTIONS = {"mpc": {"window": 2, "time_limit": 2.0}}
 SLOW_AT = {("mpc", "paper")}
+#: C-RL's joint action space (5C)^U = 60^10 at paper scale is refused by design.
+REFUSED_AT = {("c-rl", "paper")}
 
 
 @pytest.mark.parametrize("scenario", sorted(CHECK_SCENARIOS))
@@ -49,6 +51,10 @@ def test_check_policy(name, scenario):
     if (name, scenario) in SLOW_AT:
         pytest.skip(f"{name} on {scenario} is measured by the benchmarks, not the suite")
     instance = make_instance(CHECK_SCENARIOS[scenario], seed=1)
+    if (name, scenario) in REFUSED_AT:
+        with pytest.raises(AoiOptError, match="joint"):
+            make_policy(name, instance)
+        return
     policy = make_policy(name, instance, **FAST_OPTIONS.get(name, {}))
     # Registry and code agree on the name.
     assert policy.name == name
