@@ -104,3 +104,20 @@ def test_train_needs_a_scheme_and_commands_are_exported():
         _run(["train", "--scenario", "tiny", "--no-progress"])
     assert TRAIN.name == "train" and EVALUATE.name == "evaluate"
     assert callable(TRAIN.add_arguments) and callable(EVALUATE.run)
+
+
+def test_train_and_evaluate_through_the_aoi_opt_command(tmp_path, capsys):
+    from aoi_opt.cli import main
+
+    out = tmp_path / "run"
+    argv = ["train", "--scheme", "d-marl", "--scenario", "tiny", "--episodes", "8", "--envs", "4"]
+    assert main([*argv, "--out", str(out), "--no-progress"]) == 0
+    assert (out / "checkpoint.pt").is_file() and (out / "metrics.csv").is_file()
+    capsys.readouterr()
+    rc = main(["evaluate", "--checkpoint", str(out / "policy.pt"), "--episodes", "3", "--json"])
+    assert rc == 0
+    assert "objective" in capsys.readouterr().out
+    # Bad input through the shared CLI: one line, exit 2.
+    assert main(["train", "--scheme", "d-marl", "--episodes", "-3"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("aoi-opt: error:") and "episodes" in err[0]
