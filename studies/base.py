@@ -79,6 +79,16 @@ class StudyOptions:
     budget: tuple[tuple[str, Any], ...] = ()
 
 
+#: DQN settings of ``--quick`` learners. The defaults (rl/config.py) take 1/64 gradient step
+#: per frame, sized for the paper's 6 M-frame budget; a few thousand episodes need more steps
+#: per frame and an earlier start to learn at all (the settings of tests/test_rl_quality.py).
+QUICK_DQN: dict[str, Any] = {
+    "learning_starts": 500,
+    "updates_per_frame": 0.25,
+    "target_period": 200,
+}
+
+
 @dataclass(frozen=True)
 class Budget:
     """Base of the study budgets. Subclasses are frozen dataclasses whose defaults are the
@@ -112,6 +122,17 @@ class Budget:
         budget.validate()
         return budget
 
+    def learner_params(self) -> dict[str, Any]:
+        """Cell parameters of a learner under this budget: its training run and DQN settings.
+
+        Needs the fields ``episodes``, ``envs`` and ``dqn`` (a dict of
+        :class:`rl.config.DQNConfig` fields; empty means the documented defaults).
+        """
+        params: dict[str, Any] = {"train": {"episodes": self.episodes, "envs": self.envs}}
+        if self.dqn:
+            params["dqn"] = dict(self.dqn)
+        return params
+
     def validate(self) -> None:
         """Raise :class:`AoiOptError` naming a bad field (subclasses extend this)."""
         for f in dataclasses.fields(self):
@@ -130,6 +151,8 @@ class Budget:
         for name in ("episodes", "seeds", "eval_episodes", "repeats"):
             if hasattr(self, name):
                 parts.append(f"{name.replace('_', ' ')} {getattr(self, name)}")
+        if getattr(self, "dqn", None):
+            parts.append("DQN " + ", ".join(f"{k}={v}" for k, v in self.dqn.items()))
         return ", ".join(parts)
 
 

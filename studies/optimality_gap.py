@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
 
-from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, method
 from .outputs import mark_quick, markdown_table, save_figure
@@ -65,8 +65,10 @@ class GapBudget(Budget):
     eval_episodes: int = 100
     milp_time_limit: float = 3600.0
     methods: tuple[str, ...] = _ALL
+    dqn: dict = field(default_factory=dict)
 
     QUICK = {
+        "dqn": QUICK_DQN,
         "horizons": (8,),
         "instance_seeds": (0, 1),
         "seeds": 2,
@@ -150,10 +152,7 @@ class OptimalityGap(Study):
                                     "episodes": budget.eval_episodes,
                                 }
                                 if m.kind == "learner":
-                                    params["train"] = {
-                                        "episodes": budget.episodes,
-                                        "envs": budget.envs,
-                                    }
+                                    params.update(budget.learner_params())
                                     params["episodes"] = 1  # the greedy policy is deterministic
                                 out.append(
                                     Cell.make(self.name, f"{name}/{where}/s{s}", m.task, **params)

@@ -29,7 +29,7 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
 
-from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, method
 from .optimality_gap import _failures
@@ -75,6 +75,7 @@ class _SweepBudget(Budget):
     envs: int = 64
     eval_episodes: int = 100
     mpc_options: dict = field(default_factory=dict)
+    dqn: dict = field(default_factory=dict)
 
     def validate(self) -> None:
         super().validate()
@@ -101,6 +102,7 @@ class RateBudget(_SweepBudget):
         "episodes": 500,
         "eval_episodes": 20,
         "mpc_options": _QUICK_MPC,
+        "dqn": QUICK_DQN,
     }
 
     def validate(self) -> None:
@@ -132,6 +134,7 @@ class UavBudget(_SweepBudget):
         "eval_episodes": 20,
         "mpc_options": _QUICK_MPC,
         "crl_uavs": (1, 2),
+        "dqn": QUICK_DQN,
     }
 
     def validate(self) -> None:
@@ -176,7 +179,7 @@ class _Sweep(Study):
                         "seed": s,
                     }
                     if m.kind == "learner":
-                        params["train"] = {"episodes": budget.episodes, "envs": budget.envs}
+                        params.update(budget.learner_params())
                         params["episodes"] = 1  # the greedy policy is deterministic
                     elif m.kind == "policy":
                         params["episodes"] = budget.eval_episodes if m.seeded else 1

@@ -10,14 +10,14 @@ Bottom row: a timeline, frame by frame, of the cluster each UAV serves (same col
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from aoi_opt.errors import AoiOptError
 
-from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, method
 from .optimality_gap import _failures
@@ -54,8 +54,9 @@ class TrajectoryBudget(Budget):
     envs: int = 64
     milp_time_limit: float = 3600.0
     methods: tuple[str, ...] = ("milp", "co-marl", "pco-marl", "d-marl", "greedy")
+    dqn: dict = field(default_factory=dict)
 
-    QUICK = {"episodes": 5000}
+    QUICK = {"episodes": 5000, "dqn": QUICK_DQN}
 
     def validate(self) -> None:
         super().validate()
@@ -86,11 +87,10 @@ class Trajectories(Study):
                 )
             elif m.kind == "learner":
                 for s in range(b.seeds):
-                    train = {"episodes": b.episodes, "envs": b.envs}
                     out.append(
                         Cell.make(
-                            self.name, f"{name}/s{s}", "learner", seed=s, episodes=1, train=train,
-                            **common,
+                            self.name, f"{name}/s{s}", "learner", seed=s, episodes=1,
+                            **b.learner_params(), **common,
                         )
                     )  # fmt: skip
             else:
