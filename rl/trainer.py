@@ -14,7 +14,9 @@ same seed gives the same run, with or without evaluations, checkpoints and resum
 Outputs in ``out_dir`` (when set): ``config.json`` (both configs, scheme, instance digest),
 ``metrics.csv`` (one row per batch of episodes, evaluation columns filled when evaluated),
 ``checkpoint.pt`` (everything, see :mod:`rl.checkpoint`; every ``checkpoint_every`` episodes,
-at the end, and after Ctrl-C) and ``policy.pt`` (the same without the replay, at the end).
+at the end, and after Ctrl-C), ``policy.pt`` (the same without the replay, at the end) and
+``best.pt`` (the networks of the best greedy evaluation so far, without the replay; the
+greedy policy of a DQN swarm can swing between evaluations, so both are kept).
 
 Ctrl-C once: the running batch of episodes (at most T frames) finishes, an exact checkpoint is
 written and :meth:`Trainer.train` returns. Ctrl-C twice: stop at once; the checkpoint then
@@ -131,6 +133,8 @@ class Trainer:
         self.frames = 0
         self.update_credit = 0.0
         self.reward_mean: torch.Tensor | None = None
+        self.best_objective: float | None = None
+        self.best_episodes = 0
         self.recent_aoi: deque[float] = deque(maxlen=max(100, config.envs))
         self._last_stats = {"loss": math.nan, "q": math.nan}
 
@@ -285,6 +289,11 @@ class Trainer:
                     )
                     if last:
                         final_eval = score
+                    if self.best_objective is None or score.objective < self.best_objective:
+                        self.best_objective = score.objective
+                        self.best_episodes = self.episodes_done
+                        if out_dir is not None:
+                            self.save(out_dir / "best.pt", include_replay=False)
                 rows.append(row)
                 if out_dir is not None:
                     self._append_metrics(out_dir / "metrics.csv", row)
@@ -415,6 +424,8 @@ class Trainer:
                 "frames": self.frames,
                 "update_credit": self.update_credit,
                 "reward_mean": self.reward_mean,
+                "best_objective": self.best_objective,
+                "best_episodes": self.best_episodes,
                 "recent_aoi": list(self.recent_aoi),
                 "last_stats": dict(self._last_stats),
             },
@@ -459,6 +470,8 @@ class Trainer:
         trainer.frames = int(p["frames"])
         trainer.update_credit = float(p["update_credit"])
         trainer.reward_mean = p["reward_mean"]
+        trainer.best_objective = p.get("best_objective")
+        trainer.best_episodes = int(p.get("best_episodes", 0))
         trainer.recent_aoi.extend(p["recent_aoi"])
         trainer._last_stats = dict(p["last_stats"])
         return trainer
