@@ -97,16 +97,14 @@ from pettingzoo import ParallelEnv
 from ..geometry import N_MOVES
 from ..instance import Instance
 from ..scenario import Scenario
-from ..simulator import SwarmSimulator, SwarmState
+from ..simulator import SwarmState
 from .swarm_env import (
     RENDER_MODES,
     EnvArgumentError,
     aoi_box,
     aoi_view,
-    build_instance,
-    check_aoi_resolution,
-    check_render_mode,
     render_ansi,
+    setup_core,
 )
 
 __all__ = ["UAVSwarmParallelEnv", "parallel_env", "encode_action", "decode_action"]
@@ -188,19 +186,14 @@ class UAVSwarmParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        self.instance = build_instance(scenario, instance, instance_seed, **overrides)
-        self.aoi_resolution = check_aoi_resolution(aoi_resolution)
-        self.render_mode = check_render_mode(render_mode)
-        self.sim = SwarmSimulator(self.instance)
-        s = self.instance.scenario
-        self.n_uavs, self.n_clusters, self.horizon = s.uavs, s.n_clusters, s.horizon
+        s = setup_core(
+            self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides
+        )
         self.n_actions = N_MOVES * self.n_clusters
-        self._coords = self.instance.grid.coords
 
         self.possible_agents = [f"uav_{u}" for u in range(self.n_uavs)]
         self.agents: list[str] = []
         self._index = {a: u for u, a in enumerate(self.possible_agents)}
-        age_box = aoi_box(self.instance, self.aoi_resolution)
         self.observation_spaces = {
             a: spaces.Dict(
                 {
@@ -213,6 +206,7 @@ class UAVSwarmParallelEnv(ParallelEnv):
         }
         self.action_spaces = {a: spaces.Discrete(self.n_actions) for a in self.possible_agents}
         cell_hi = np.tile([s.grid_x - 1, s.grid_y - 1], self.n_uavs)
+        age_box = aoi_box(self.instance, self.aoi_resolution)
         self.state_space = spaces.Box(
             low=np.concatenate([np.zeros(2 * self.n_uavs), age_box.low]).astype(np.float32),
             high=np.concatenate([cell_hi, age_box.high]).astype(np.float32),

@@ -219,6 +219,22 @@ def aoi_box(instance: Instance, resolution: str) -> spaces.Box:
     return spaces.Box(low=1.0, high=float(s.a_max), shape=(size,), dtype=np.float32)
 
 
+def setup_core(env, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides):
+    """Set the attributes both environments share; return the scenario.
+
+    ``instance``, ``aoi_resolution``, ``render_mode``, ``sim`` (batch-1 simulator), ``n_uavs``,
+    ``n_clusters``, ``horizon`` and ``_coords`` (cell (i, j) by flat index, shape (n_cells, 2)).
+    """
+    env.instance = build_instance(scenario, instance, instance_seed, **overrides)
+    env.aoi_resolution = check_aoi_resolution(aoi_resolution)
+    env.render_mode = check_render_mode(render_mode)
+    env.sim = SwarmSimulator(env.instance)
+    s = env.instance.scenario
+    env.n_uavs, env.n_clusters, env.horizon = s.uavs, s.n_clusters, s.horizon
+    env._coords = env.instance.grid.coords
+    return s
+
+
 def render_ansi(instance: Instance, cells: np.ndarray, ages: np.ndarray, frame: int) -> str:
     """A text picture of one state.
 
@@ -298,13 +314,9 @@ class UAVSwarmEnv(gym.Env):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        self.instance = build_instance(scenario, instance, instance_seed, **overrides)
-        self.aoi_resolution = check_aoi_resolution(aoi_resolution)
-        self.render_mode = check_render_mode(render_mode)
-        self.sim = SwarmSimulator(self.instance)
-        s = self.instance.scenario
-        self.n_uavs, self.n_clusters, self.horizon = s.uavs, s.n_clusters, s.horizon
-        self._coords = self.instance.grid.coords  # (n_cells, 2)
+        s = setup_core(
+            self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides
+        )
         self.action_space = spaces.MultiDiscrete(
             np.tile(np.array([N_MOVES, self.n_clusters], dtype=np.int64), (self.n_uavs, 1))
         )
