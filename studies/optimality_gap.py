@@ -239,17 +239,23 @@ def _value(rec: dict) -> float | None:
     return res.get("objective")
 
 
-def gaps(records, optima) -> dict[str, list[dict]]:
-    """Per method, ``{"instance", "seed", "value", "gap_pct"}`` of every ok cell with an optimum."""
-    out: dict[str, list[dict]] = defaultdict(list)
+def _scored(records, optima):
+    """``(record, method, instance id, value)`` of every ok non-MILP cell whose instance has an
+    optimum and which reports a value (P1, or the bound for a bound)."""
     for rec in records:
         name = rec["params"].get("method")
         if name == "milp" or rec.get("status") != "ok":
             continue
         inst = _instance_id(rec)
         value = _value(rec)
-        if inst not in optima or value is None:
-            continue
+        if inst in optima and value is not None:
+            yield rec, name, inst, value
+
+
+def gaps(records, optima) -> dict[str, list[dict]]:
+    """Per method, ``{"instance", "seed", "value", "gap_pct"}`` of every ok cell with an optimum."""
+    out: dict[str, list[dict]] = defaultdict(list)
+    for rec, name, inst, value in _scored(records, optima):
         out[name].append(
             {
                 "instance": inst,
@@ -264,14 +270,7 @@ def gaps(records, optima) -> dict[str, list[dict]]:
 def sanity_checks(records, optima, rtol: float = 1e-6) -> list[str]:
     """Violations of ``bound <= optimum <= policy`` (relative tolerance ``rtol``)."""
     bad = []
-    for rec in records:
-        name = rec["params"].get("method")
-        if name == "milp" or rec.get("status") != "ok":
-            continue
-        inst = _instance_id(rec)
-        value = _value(rec)
-        if inst not in optima or value is None:
-            continue
+    for rec, name, inst, value in _scored(records, optima):
         opt = optima[inst]
         tol = rtol * max(1.0, abs(opt))
         if METHODS[name].kind == "bound" and value > opt + tol:
