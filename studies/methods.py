@@ -11,7 +11,16 @@ from dataclasses import dataclass
 
 from aoi_opt.errors import AoiOptError
 
-__all__ = ["Method", "METHODS", "LEARNERS", "POLICIES", "BOUNDS", "method", "check_methods"]
+__all__ = [
+    "Method",
+    "METHODS",
+    "LEARNERS",
+    "POLICIES",
+    "BOUNDS",
+    "method",
+    "check_methods",
+    "crl_runs",
+]
 
 
 @dataclass(frozen=True)
@@ -86,3 +95,16 @@ def check_methods(names, allowed=None) -> tuple[str, ...]:
                 f"method {n!r} does not fit this study; allowed: {', '.join(allowed)}"
             )
     return names
+
+
+def crl_runs(scenario, crl_uavs) -> bool:
+    """Whether a study trains C-RL on ``scenario``.
+
+    C-RL runs where its joint action space (5C)^U fits the trainer's ``max_joint_actions``
+    and U is one of ``crl_uavs`` (a budget field: quick runs leave out the U whose joint
+    action space costs most of the run).
+    """
+    from rl.config import TrainConfig
+
+    fits = (5 * scenario.n_clusters) ** scenario.uavs <= TrainConfig().max_joint_actions
+    return fits and scenario.uavs in tuple(crl_uavs)

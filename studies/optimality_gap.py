@@ -29,7 +29,7 @@ from aoi_opt.scenario import Scenario
 
 from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
 from .cells import Cell
-from .methods import METHODS, check_methods, method
+from .methods import METHODS, check_methods, crl_runs, method
 from .outputs import mark_quick, markdown_table, save_figure
 from .stats import relative_gap_pct, summary
 from .tasks import instance_spec
@@ -66,9 +66,14 @@ class GapBudget(Budget):
     milp_time_limit: float = 3600.0
     methods: tuple[str, ...] = _ALL
     dqn: dict = field(default_factory=dict)
+    #: U at which C-RL is trained (where its joint action space also fits). At U = 3 its
+    #: 20^3 joint actions cost a third of the quick run and still end above the random walk
+    #: at 5 000 episodes, so --quick leaves U = 3 out.
+    crl_uavs: tuple[int, ...] = (1, 2, 3)
 
     QUICK = {
         "dqn": QUICK_DQN,
+        "crl_uavs": (1, 2),
         "horizons": (8,),
         "instance_seeds": (0, 1),
         "seeds": 2,
@@ -90,12 +95,6 @@ class GapBudget(Budget):
 
 def _setting(u: int, t: int, i: int) -> str:
     return f"U{u}-T{t}/i{i}"
-
-
-def _crl_fits(scenario: Scenario) -> bool:
-    from rl.config import TrainConfig
-
-    return (5 * scenario.n_clusters) ** scenario.uavs <= TrainConfig().max_joint_actions
 
 
 class OptimalityGap(Study):
@@ -126,7 +125,7 @@ class OptimalityGap(Study):
                     )
                     for name in budget.methods:
                         m = method(name)
-                        if name == "c-rl" and not _crl_fits(scenario):
+                        if name == "c-rl" and not crl_runs(scenario, budget.crl_uavs):
                             continue
                         if m.kind == "bound":
                             out.append(
@@ -192,7 +191,8 @@ class OptimalityGap(Study):
             " optimum: positive for a policy, negative for a lower bound; n counts instances x"
             " seeds. Learners: "
             f"{budget.episodes} training episodes, {budget.envs} parallel episodes, greedy policy"
-            f" scored; random walk: {budget.eval_episodes} episodes per seed.",
+            f" scored; C-RL at U in {list(budget.crl_uavs)} (where its joint action space"
+            f" fits); random walk: {budget.eval_episodes} episodes per seed.",
             "",
             table,
             "",

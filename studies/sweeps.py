@@ -31,7 +31,7 @@ from aoi_opt.scenario import Scenario
 
 from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
 from .cells import Cell
-from .methods import METHODS, check_methods, method
+from .methods import METHODS, check_methods, crl_runs, method
 from .optimality_gap import _failures
 from .outputs import mark_quick, markdown_table, save_figure
 from .stats import summary
@@ -143,12 +143,6 @@ class UavBudget(_SweepBudget):
             raise AoiOptError("budget uavs: need one or more U >= 1")
 
 
-def _crl_fits(scenario: Scenario) -> bool:
-    from rl.config import TrainConfig
-
-    return (5 * scenario.n_clusters) ** scenario.uavs <= TrainConfig().max_joint_actions
-
-
 class _Sweep(Study):
     """A grid of settings (the x-axis and panels) x methods x seeds."""
 
@@ -166,9 +160,8 @@ class _Sweep(Study):
             scenario = Scenario.preset(budget.preset, **overrides)
             for name in budget.methods:
                 m = method(name)
-                if name == "c-rl" and not (
-                    _crl_fits(scenario)
-                    and scenario.uavs in getattr(budget, "crl_uavs", (scenario.uavs,))
+                if name == "c-rl" and not crl_runs(
+                    scenario, getattr(budget, "crl_uavs", (scenario.uavs,))
                 ):
                     continue
                 for s in range(budget.seeds):

@@ -157,9 +157,13 @@ def test_every_study_builds_unique_cells_at_both_budgets():
             assert all(c.study == name for c in cells)
     gap = get_study("optimality-gap")
     cells = gap.cells(gap.budget(StudyOptions(quick=True)))
-    # quick: 3 U x 1 T x 2 instances; C-RL fits the small preset's 4 clusters up to U = 3
+    # quick: 3 U x 1 T x 2 instances; C-RL fits the small preset's 4 clusters up to U = 3,
+    # and --quick trains it at U = 1, 2 only
     assert sum(c.params["method"] == "milp" for c in cells) == 6
-    assert sum(c.params["method"] == "c-rl" for c in cells) == 6 * 2
+    crl = [c for c in cells if c.params["method"] == "c-rl"]
+    assert len(crl) == 2 * 2 * 2 and {c.params["tags"]["uavs"] for c in crl} == {1, 2}
+    full = gap.cells(gap.budget(StudyOptions()))
+    assert {c.params["tags"]["uavs"] for c in full if c.params["method"] == "c-rl"} == {1, 2, 3}
     assert sum(c.params["method"] == "greedy" for c in cells) == 6  # deterministic: no seeds
     uavs = get_study("fig-uavs")
     crl = [c for c in uavs.cells(uavs.budget(StudyOptions())) if c.params["method"] == "c-rl"]
