@@ -261,26 +261,33 @@ class _Sweep(Study):
         pass
 
     def _tables(self, points, budget):
+        """The CLI table (average AoI) and the markdown tables (average AoI, then P1)."""
+        aoi = self._metric_table(points, budget, "average_aoi", "bound_aoi")
+        p1 = self._metric_table(points, budget, "objective", "bound")
+        md = [
+            "Average AoI, mean ± 95% CI half-width over seeds (bound: scheduling bound of the"
+            " AoI term):",
+            "",
+            aoi,
+            "",
+            "P1 objective (average AoI + power term), mean ± 95% CI half-width over seeds"
+            " (bound: scheduling bound of P1):",
+            "",
+            p1,
+        ]
+        return aoi, md
+
+    def _metric_table(self, points, budget, metric: str, bound_metric: str) -> str:
         rows = []
         headers = [*self.row_tags, *[METHODS[m].label for m in budget.methods]]
         for key in sorted(points["settings"], key=self._order(budget)):
             row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
             for name in budget.methods:
-                field_name = "bound_aoi" if METHODS[name].kind == "bound" else "average_aoi"
+                field_name = bound_metric if METHODS[name].kind == "bound" else metric
                 st = summary(points["values"].get((key, name, field_name), []))
-                if st["n"] == 0:
-                    row.append("n/a")
-                else:
-                    row.append(_pm(st["mean"], st["ci95"]))
+                row.append("n/a" if st["n"] == 0 else _pm(st["mean"], st["ci95"]))
             rows.append(row)
-        table = markdown_table(headers, rows)
-        md = [
-            "Average AoI, mean ± 95% CI half-width over seeds (bound: scheduling bound of the"
-            " AoI term):",
-            "",
-            table,
-        ]
-        return table, md
+        return markdown_table(headers, rows)
 
     def _paper_section(self, points, budget) -> str:
         return ""

@@ -12,6 +12,7 @@ import os
 import pickle
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from aoi_opt import __version__
@@ -256,6 +257,23 @@ def test_every_study_writes_its_outputs(tmp_path, name, budget):
     assert pngs and all(p.with_suffix(".pdf").exists() for p in pngs)
     assert (tmp_path / "cells.csv").exists() and (tmp_path / "results.md").exists()
     assert outcome.report.table.startswith("| ")
+
+
+def test_sweep_report_tables_the_mean_aoi_and_p1_of_each_point(tmp_path):
+    budget = (("preset", "tiny"), ("uavs", 1), ("rates_mbps", [25]), ("duplex", ["full"]),
+              ("methods", ["random-walk", "greedy"]), ("eval_episodes", 3))  # fmt: skip
+    outcome = run_study("fig-rate", StudyOptions(quick=True, seeds=2, budget=budget), tmp_path,
+                        jobs=1, progress=False, log=lambda s: None)  # fmt: skip
+    rows = [r for r in csv.DictReader((tmp_path / "cells.csv").open()) if r["method"] == "greedy"]
+    assert len(rows) == 2
+    md = outcome.report.markdown
+    aoi_part, p1_part = md.split("P1 objective (average AoI + power term)")
+    for part, field in ((aoi_part, "average_aoi"), (p1_part, "objective")):
+        mean = np.mean([float(r[field]) for r in rows])
+        line = next(x for x in part.splitlines() if x.startswith("| full | 25 |"))
+        greedy_cell = line.strip("|").split("|")[3].split("±")[0]
+        assert float(greedy_cell) == pytest.approx(mean, rel=1e-3), field
+    assert outcome.report.table in md  # the CLI prints the AoI table
 
 
 def test_tiny_study_on_local_ray(tmp_path):
