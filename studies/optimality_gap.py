@@ -170,7 +170,7 @@ class OptimalityGap(Study):
             worst = st["min"] if METHODS[name].kind == "bound" else st["max"]
             rows.append(
                 [
-                    METHODS[name].label,
+                    _label(name, budget),
                     st["n"],
                     st["mean"],
                     st["std"],
@@ -280,6 +280,16 @@ def sanity_checks(records, optima, rtol: float = 1e-6) -> list[str]:
     return bad
 
 
+def _label(name: str, budget: GapBudget) -> str:
+    """A method's label in the summary table and figure: C-RL names the U it ran at when
+    that is not all of the suite's (its mean is then over those instances only)."""
+    label = METHODS[name].label
+    if name == "c-rl" and not set(budget.uavs) <= set(budget.crl_uavs):
+        kept = [u for u in budget.uavs if u in budget.crl_uavs]
+        label += f" (U = {', '.join(map(str, kept))})"
+    return label
+
+
 def _by_setting(g, order, optima) -> str:
     settings = sorted({(u, t) for (u, t, _i) in optima})
     rows = []
@@ -351,7 +361,7 @@ def _figure(g, order, budget, out_dir, quick) -> list[Path]:
     ax.set_xscale("symlog", linthresh=1.0)
     ax.xaxis.set_major_locator(SymmetricalLogLocator(base=10, linthresh=1.0))
     ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
-    ax.set_yticks(range(len(shown)), [METHODS[m].label for m in shown])
+    ax.set_yticks(range(len(shown)), [_label(m, budget) for m in shown])
     ax.invert_yaxis()
     ax.set_xlabel("gap to the proven optimum of P1, %  (symlog; bounds < 0 < policies)")
     ax.set_title(

@@ -171,6 +171,15 @@ def test_every_study_builds_unique_cells_at_both_budgets():
     assert {c.params["tags"]["uavs"] for c in crl} == {1, 2, 3}  # (5C)^U fits only to U = 3
 
 
+def test_gap_labels_name_the_uavs_crl_ran_at():
+    from studies.optimality_gap import _label
+
+    gap = get_study("optimality-gap")
+    assert _label("c-rl", gap.budget(StudyOptions(quick=True))) == "C-RL (U = 1, 2)"
+    assert _label("c-rl", gap.budget(StudyOptions())) == "C-RL"
+    assert _label("co-marl", gap.budget(StudyOptions(quick=True))) == "Co-MARL"
+
+
 def test_budget_overrides_are_checked():
     study = get_study("optimality-gap")
     b = study.budget(StudyOptions(quick=True, seeds=3, episodes=7, budget=(("uavs", [2]),)))
