@@ -353,8 +353,13 @@ class Trainer:
 
     @staticmethod
     def _install_sigint(stop: dict):
-        """First Ctrl-C asks to stop after the running batch; the second interrupts at once."""
+        """First Ctrl-C asks to stop after the running batch; the second interrupts at once.
+
+        A process started with SIGINT ignored (``nohup``, a background job of a script) keeps
+        ignoring it, as Python itself does."""
         if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
             return lambda: None
 
         def handler(signum, frame):

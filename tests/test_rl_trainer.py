@@ -79,13 +79,15 @@ def test_same_seed_same_run_and_resume_equals_uninterrupted(scheme, inst, tmp_pa
     assert resumed.rng.bit_generator.state == full.rng.bit_generator.state
 
 
-def test_ctrl_c_finishes_the_batch_writes_a_checkpoint_and_resumes_exactly(
-    inst, tmp_path, monkeypatch
-):
-    full = Trainer(inst, _cfg("co-marl"), DQN)
-    full.train(progress=False, evaluate=False)
-    out = tmp_path / "run"
-    tr = Trainer(inst, _cfg("co-marl", out_dir=str(out)), DQN)
+@pytest.fixture
+def default_sigint():
+    """SIGINT as in an interactive run (CI may start the tests with it ignored)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def _interrupt_second_batch(monkeypatch):
     original = Trainer.play_batch
     calls = {"n": 0}
 
@@ -96,8 +98,19 @@ def test_ctrl_c_finishes_the_batch_writes_a_checkpoint_and_resumes_exactly(
         return original(self, batch)
 
     monkeypatch.setattr(Trainer, "play_batch", play_and_interrupt)
+    return lambda: monkeypatch.setattr(Trainer, "play_batch", original)
+
+
+def test_ctrl_c_finishes_the_batch_writes_a_checkpoint_and_resumes_exactly(
+    inst, tmp_path, monkeypatch, default_sigint
+):
+    full = Trainer(inst, _cfg("co-marl"), DQN)
+    full.train(progress=False, evaluate=False)
+    out = tmp_path / "run"
+    tr = Trainer(inst, _cfg("co-marl", out_dir=str(out)), DQN)
+    restore = _interrupt_second_batch(monkeypatch)
     result = tr.train(progress=False, evaluate=False)
-    monkeypatch.setattr(Trainer, "play_batch", original)
+    restore()
     assert result.interrupted and result.episodes_done == 8
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
     resumed = Trainer.resume(out / "checkpoint.pt")
@@ -105,6 +118,18 @@ def test_ctrl_c_finishes_the_batch_writes_a_checkpoint_and_resumes_exactly(
     assert _same(_params(resumed), _params(full))
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert [int(r["episodes"]) for r in rows] == [4, 8, 12, 16, 20, 24]
+
+
+def test_a_run_started_with_sigint_ignored_keeps_ignoring_it(inst, monkeypatch):
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as under nohup
+    try:
+        restore = _interrupt_second_batch(monkeypatch)
+        result = Trainer(inst, _cfg("co-marl"), DQN).train(progress=False, evaluate=False)
+        restore()
+        assert not result.interrupted and result.episodes_done == 24
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def test_run_folder_holds_config_metrics_and_policy(inst, tmp_path):
