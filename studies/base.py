@@ -296,6 +296,10 @@ def run_study(
         summary = run_cells(
             cells, out, executor=_NoRun(), progress=False, retry_failed=False, log=log
         )
+        if not summary.records:
+            raise AoiOptError(
+                f"--report-only: no finished cell of this study under {out}/cells; run it first"
+            )
     else:
         ex = make_executor(executor, jobs=jobs, address=address)
         summary = run_cells(

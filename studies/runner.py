@@ -446,7 +446,7 @@ def run_cells(
             bar.close()
     ordered = [records[c.key] for c in cells if c.key in records]
     failed = [r["key"] for r in ordered if r.get("status") == "failed"]
-    return RunSummary(ordered, len(todo), reused, failed, time.perf_counter() - t0)
+    return RunSummary(ordered, n - reused, reused, failed, time.perf_counter() - t0)
 
 
 def _secs(x) -> str:

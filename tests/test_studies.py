@@ -242,6 +242,12 @@ def test_tiny_optimality_gap_end_to_end(tmp_path, capsys, study_cli):
     assert "QUICK RUN" in printed and "| Greedy | 2 |" in printed and "0 run" in printed
     (out / "optimality-gap.pdf").unlink()
     assert any("optimality-gap.pdf" in p for p in check_outputs(out))
+    # Nothing to report on: one line naming the option, status 2, no outputs written.
+    empty = tmp_path / "empty"
+    assert study_cli([*argv[:2], "--out", str(empty), *argv[4:]]) == 2
+    err = capsys.readouterr().err
+    assert "--report-only: no finished cell" in err and len(err.strip().splitlines()) == 1
+    assert not (empty / "results.md").exists()
 
 
 @pytest.mark.parametrize(
