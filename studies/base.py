@@ -281,18 +281,8 @@ def run_study(
         "n_cells": len(cells),
         "command_line": sys.argv,
     }
-    write_json_atomic(
-        out / "study.json",
-        {
-            "format": "aoi-opt/study-meta",
-            "version": 1,
-            "aoi_opt_version": __version__,
-            **jsonable(meta),
-            "cells": [c.key for c in cells],
-        },
-    )
     if report_only:
-        ex = None
+        # Collect first: a refused report must leave the folder's study.json as it was.
         summary = run_cells(
             cells, out, executor=_NoRun(), progress=False, retry_failed=False, log=log
         )
@@ -300,10 +290,16 @@ def run_study(
             raise AoiOptError(
                 f"--report-only: no finished cell of this study under {out}/cells; run it first"
             )
+        _write_study_meta(out, meta, cells)
     else:
-        ex = make_executor(executor, jobs=jobs, address=address)
+        _write_study_meta(out, meta, cells)  # before the cells: a stopped run keeps it
         summary = run_cells(
-            cells, out, executor=ex, progress=progress, retry_failed=retry_failed, log=log
+            cells,
+            out,
+            executor=make_executor(executor, jobs=jobs, address=address),
+            progress=progress,
+            retry_failed=retry_failed,
+            log=log,
         )
     records = summary.records
     files = [
@@ -325,6 +321,20 @@ def run_study(
     atomic_write_bytes(out / "results.md", md.encode())
     files += [out / "results.md", *report.files]
     return StudyOutcome(name, out, budget, summary, report, files, time.perf_counter() - t0)
+
+
+def _write_study_meta(out: Path, meta: dict, cells: list[Cell]) -> None:
+    """``study.json``: the study, its budget, the package version and the cell keys."""
+    write_json_atomic(
+        out / "study.json",
+        {
+            "format": "aoi-opt/study-meta",
+            "version": 1,
+            "aoi_opt_version": __version__,
+            **jsonable(meta),
+            "cells": [c.key for c in cells],
+        },
+    )
 
 
 class _NoRun:

@@ -247,7 +247,7 @@ def test_tiny_optimality_gap_end_to_end(tmp_path, capsys, study_cli):
     assert study_cli([*argv[:2], "--out", str(empty), *argv[4:]]) == 2
     err = capsys.readouterr().err
     assert "--report-only: no finished cell" in err and len(err.strip().splitlines()) == 1
-    assert not (empty / "results.md").exists()
+    assert not (empty / "results.md").exists() and not (empty / "study.json").exists()
 
 
 @pytest.mark.parametrize(
