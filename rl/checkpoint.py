@@ -38,6 +38,8 @@ from .schemes import Scheme, make_scheme
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "CHECKPOINT_NAME",
+    "PREVIOUS_NAME",
     "save_checkpoint",
     "load_checkpoint",
     "instance_from_dict",
@@ -46,6 +48,9 @@ __all__ = [
 
 CHECKPOINT_FORMAT = "aoi-opt/rl-checkpoint"
 CHECKPOINT_VERSION = 1
+#: File names of the newest checkpoint of a run folder and of the generation before it.
+CHECKPOINT_NAME = "checkpoint.pt"
+PREVIOUS_NAME = "checkpoint-prev.pt"
 
 
 def save_checkpoint(path: str | Path, payload: dict) -> None:

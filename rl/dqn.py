@@ -32,6 +32,8 @@ from .replay import Batch
 
 __all__ = [
     "DQNLearner",
+    "QNetworks",
+    "StepStats",
     "legal_action_mask",
     "select_actions",
     "mask_illegal",
@@ -86,15 +88,31 @@ def random_legal_actions(
     return joint
 
 
+def _rng_blocks(n: int, rngs) -> list[tuple[slice, np.random.Generator]]:
+    """Split ``n`` leading rows into ``len(rngs)`` equal blocks, one generator each.
+
+    ``rngs`` is one numpy Generator (one block) or a sequence of S generators: S seeds
+    trained together, each drawing for its own block exactly what it would draw alone.
+    """
+    if isinstance(rngs, np.random.Generator):
+        return [(slice(0, n), rngs)]
+    per = n // len(rngs)
+    return [(slice(i * per, (i + 1) * per), r) for i, r in enumerate(rngs)]
+
+
 def exploration(
-    legal: np.ndarray, n_clusters: int, eps: float, rng: np.random.Generator | None
+    legal: np.ndarray, n_clusters: int, eps: float, rngs
 ) -> tuple[np.ndarray, np.ndarray] | None:
     """Which (group, episode) pairs explore, and their uniform legal actions, both ``(G, B)``;
-    None when ``eps == 0`` (no draws are made then)."""
+    None when ``eps == 0`` (no draws are made then). ``rngs``: see :func:`_rng_blocks`."""
     if eps <= 0.0:
         return None
-    explore = rng.random(legal.shape[:2]) < eps
-    return explore, random_legal_actions(legal, n_clusters, rng)
+    explore = np.empty(legal.shape[:2], dtype=bool)
+    actions = np.empty(legal.shape[:2], dtype=np.int64)
+    for rows, rng in _rng_blocks(legal.shape[0], rngs):
+        explore[rows] = rng.random(legal[rows].shape[:2]) < eps
+        actions[rows] = random_legal_actions(legal[rows], n_clusters, rng)
+    return explore, actions
 
 
 def select_actions(
@@ -102,7 +120,7 @@ def select_actions(
     legal: np.ndarray,
     n_clusters: int,
     eps: float,
-    rng: np.random.Generator | None,
+    rng,
 ) -> np.ndarray:
     """Masked epsilon-greedy actions.
 
@@ -114,8 +132,9 @@ def select_actions(
         Legal moves of the K UAVs of each action.
     eps : float
         Probability of a uniform random legal action, per (group, episode).
-    rng : numpy Generator
-        Source of the exploration draws (unused, and may be None, when ``eps == 0``).
+    rng : numpy Generator or sequence of S Generators
+        Source of the exploration draws (unused, and may be None, when ``eps == 0``); S
+        generators draw for S equal blocks of groups (seeds trained together).
 
     Returns
     -------
@@ -138,20 +157,68 @@ def _adam_options() -> dict:
     return {"fused": True}
 
 
-class DQNLearner:
+class StepStats:
+    """Loss and mean Q(s, a) of one gradient step, per seed, computed only when read.
+
+    Attributes
+    ----------
+    loss, q : list of float
+        Per seed (S entries): the mean over its networks of the batch-mean TD loss, and of
+        the batch-mean Q(s, a).
+    """
+
+    def __init__(self, q, y, diff, seeds: int, loss: str, delta: float):
+        self._parts = (q, y, diff, seeds, loss, delta)
+
+    @property
+    def loss(self) -> list[float]:
+        q, y, diff, seeds, loss, delta = self._parts
+        with torch.no_grad():
+            if loss == "mse":
+                per = diff.square()
+            else:
+                per = F.huber_loss(q, y, reduction="none", delta=delta)
+            return per.mean(dim=1).view(seeds, -1).mean(dim=1).tolist()
+
+    @property
+    def q(self) -> list[float]:
+        q, _, _, seeds, _, _ = self._parts
+        return q.view(seeds, -1).mean(dim=1).tolist()
+
+
+class QNetworks:
+    """Greedy access to a stack of online Q-networks (what acting needs, nothing more)."""
+
+    def __init__(self, online: StackedMLP):
+        self.online = online
+
+    @torch.no_grad()
+    def q_values(self, x: torch.Tensor) -> torch.Tensor:
+        """Online Q-values ``(G, B, A)`` of inputs ``(G, B, in)``."""
+        return self.online(x)
+
+    @torch.no_grad()
+    def q_values_groups(self, groups: slice, x: torch.Tensor) -> torch.Tensor:
+        """Online Q-values ``(K, B, A)`` of the K networks ``groups`` for inputs ``(K, B, in)``."""
+        return self.online.forward_groups(groups, x)
+
+
+class DQNLearner(QNetworks):
     """G DQN networks trained together.
 
     Parameters
     ----------
     groups : int
-        Number G of networks.
+        Number G of networks in all.
     in_dim : int
         Network input width.
     n_clusters, controlled : int
         C and K; the action count is ``(5C)^K``.
     cfg : DQNConfig
-    generator : torch.Generator
-        Source of the initial weights.
+    generator : torch.Generator or sequence of S torch.Generators
+        Source of the initial weights. S generators: S seeds trained together, generator s
+        drawing the G / S networks of block s exactly as a run of that seed alone draws its
+        networks.
     """
 
     def __init__(
@@ -161,69 +228,79 @@ class DQNLearner:
         n_clusters: int,
         controlled: int,
         cfg: DQNConfig,
-        generator: torch.Generator,
+        generator,
     ):
         self.cfg = cfg
         self.groups = groups
         self.n_clusters = n_clusters
         self.controlled = controlled
         self.n_actions = (5 * n_clusters) ** controlled
-        self.online = StackedMLP(groups, in_dim, cfg.hidden, self.n_actions, generator=generator)
+        gens = [generator] if isinstance(generator, torch.Generator) else list(generator)
+        if groups % len(gens):
+            raise ValueError(f"{groups} networks do not split into {len(gens)} seeds")
+        self.seeds = len(gens)
+        per = groups // self.seeds
+        nets = [StackedMLP(per, in_dim, cfg.hidden, self.n_actions, generator=g) for g in gens]
+        online = nets[0] if self.seeds == 1 else StackedMLP.stack(nets)
+        super().__init__(online)
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
         self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, **_adam_options())
         self.updates = 0
 
-    # ------------------------------------------------------------------ acting
-    @torch.no_grad()
-    def q_values(self, x: torch.Tensor) -> torch.Tensor:
-        """Online Q-values ``(G, B, A)`` of inputs ``(G, B, in)``."""
-        return self.online(x)
+    def seed_block(self, s: int) -> slice:
+        """Groups of seed s."""
+        per = self.groups // self.seeds
+        return slice(s * per, (s + 1) * per)
+
+    def greedy_view(self, s: int) -> QNetworks:
+        """Seed s's online networks alone (sharing storage: they follow the training)."""
+        return QNetworks(self.online.block(self.seed_block(s)))
 
     @torch.no_grad()
-    def q_values_group(self, g: int, x: torch.Tensor) -> torch.Tensor:
-        """Online Q-values ``(B, A)`` of network g for inputs ``(B, in)``."""
-        return self.online.forward_group(g, x)
-
-    # ------------------------------------------------------------------ learning
     def update(
         self,
         batch: Batch,
         encode: Callable[[torch.Tensor], torch.Tensor],
         reward_offset: torch.Tensor | None = None,
-    ) -> dict:
+    ) -> StepStats:
         """One gradient step of every network on its own sampled transitions.
 
         ``encode`` turns raw observations ``(G, N, R)`` into network inputs ``(G, N, in)``;
         ``reward_offset`` (G,) is subtracted from every reward of network g (reward centering).
-        Returns the mean loss and mean Q(s, a) over groups, as floats.
+        The gradient of the loss is formed by hand (:meth:`StackedMLP.backward_into_grads`):
+        for ``l(q) = mean_n (q - y)^2`` it is ``2 (q - y) / N`` at the action taken and 0
+        elsewhere, for Huber ``clamp(q - y, -delta, delta) / N``. Returns the mean loss and
+        mean Q(s, a) over groups as floats, or None with ``stats=False`` (saves their cost).
         """
         cfg = self.cfg
-        x = encode(batch.obs)
-        with torch.no_grad():
-            next_x = encode(batch.next_obs)
-            q_next = self.target(next_x)
-            if cfg.double:
-                q_pick = mask_illegal(self.online(next_x), batch.next_legal, self.n_clusters)
-                v_next = q_next.gather(-1, q_pick.argmax(-1, keepdim=True)).squeeze(-1)
-            else:
-                v_next = mask_illegal(q_next, batch.next_legal, self.n_clusters).amax(-1)
-            reward = (
-                batch.reward if reward_offset is None else batch.reward - reward_offset[:, None]
-            )
-            y = reward + cfg.gamma * (~batch.done) * v_next
-        q = self.online(x).gather(-1, batch.action.unsqueeze(-1)).squeeze(-1)
-        if cfg.loss == "mse":
-            per = F.mse_loss(q, y, reduction="none")
+        n = batch.size
+        both = encode(batch.observations)  # (G, 2N, in): states, then next states
+        next_x = both[:, n:]
+        q_next = self.target(next_x)
+        if cfg.double:  # one online pass over states and next states
+            acts = self.online.forward_saving(both)
+            q_pick = mask_illegal(acts[-1][:, n:], batch.next_legal, self.n_clusters)
+            v_next = q_next.gather(-1, q_pick.argmax(-1, keepdim=True)).squeeze(-1)
+            acts = [a[:, :n] for a in acts]
         else:
-            per = F.huber_loss(q, y, reduction="none", delta=cfg.huber_delta)
-        loss = per.mean(dim=1).sum()
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+            v_next = mask_illegal(q_next, batch.next_legal, self.n_clusters).amax(-1)
+            acts = self.online.forward_saving(both[:, :n])
+        reward = batch.reward if reward_offset is None else batch.reward - reward_offset[:, None]
+        y = reward + cfg.gamma * (~batch.done) * v_next
+        index = batch.action.unsqueeze(-1)
+        q = acts[-1].gather(-1, index).squeeze(-1)
+        diff = q - y
+        if cfg.loss == "mse":
+            d_q = diff * (2.0 / n)
+        else:
+            d_q = diff.clamp(-cfg.huber_delta, cfg.huber_delta) / n
+        d_out = torch.zeros_like(acts[-1]).scatter_(-1, index, d_q.unsqueeze(-1))
+        self.online.backward_into_grads(acts, d_out)
         self.optimizer.step()
         self.updates += 1
         self._update_target()
-        return {"loss": float(loss.detach()) / self.groups, "q": float(q.detach().mean())}
+        return StepStats(q, y, diff, self.seeds, cfg.loss, cfg.huber_delta)
 
     @torch.no_grad()
     def _update_target(self) -> None:
@@ -237,16 +314,61 @@ class DQNLearner:
                 t.lerp_(o, cfg.tau)
 
     # ------------------------------------------------------------------ checkpoints
-    def state_dict(self) -> dict:
+    def state_dict(self, seed: int | None = None) -> dict:
+        """Networks, optimiser and update count; ``seed`` keeps only that seed's block, which is
+        then the state of a learner trained alone."""
+        if seed is None:
+            return {
+                "online": self.online.state_dict(),
+                "target": self.target.state_dict(),
+                "optimizer": self.optimizer.state_dict(),
+                "updates": self.updates,
+            }
+        rows = self.seed_block(seed)
+        opt = self.optimizer.state_dict()
         return {
-            "online": self.online.state_dict(),
-            "target": self.target.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
+            "online": {k: v[rows].clone() for k, v in self.online.state_dict().items()},
+            "target": {k: v[rows].clone() for k, v in self.target.state_dict().items()},
+            "optimizer": {
+                "state": {
+                    i: {k: (v[rows].clone() if v.dim() > 0 else v.clone()) for k, v in st.items()}
+                    for i, st in opt["state"].items()
+                },
+                "param_groups": opt["param_groups"],
+            },
             "updates": self.updates,
         }
 
-    def load_state_dict(self, state: dict) -> None:
-        self.online.load_state_dict(state["online"])
-        self.target.load_state_dict(state["target"])
-        self.optimizer.load_state_dict(state["optimizer"])
+    def load_state_dict(self, state: dict, seed: int | None = None) -> None:
+        """Restore :meth:`state_dict`; ``seed`` loads a single learner's state into that block
+        (every block must then be loaded, all at the same update count)."""
+        if seed is None:
+            self.online.load_state_dict(state["online"])
+            self.target.load_state_dict(state["target"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.updates = int(state["updates"])
+            return
+        rows = self.seed_block(seed)
+        with torch.no_grad():
+            for net, part in ((self.online, state["online"]), (self.target, state["target"])):
+                for name, dst in net.state_dict().items():
+                    if part[name].shape != dst[rows].shape:
+                        raise ValueError(
+                            f"{name} has shape {tuple(part[name].shape)}, need {tuple(dst[rows].shape)}"
+                        )
+                    dst[rows].copy_(part[name])
+        params = list(self.online.parameters())
+        saved = state["optimizer"]["state"]
+        for i, p in enumerate(params):
+            st = saved.get(i, saved.get(str(i)))
+            if st is None:  # not yet stepped
+                continue
+            mine = self.optimizer.state[p]
+            for k, v in st.items():
+                if v.dim() == 0:
+                    mine[k] = v.clone()
+                else:
+                    if k not in mine:
+                        mine[k] = torch.zeros_like(p)
+                    mine[k][rows].copy_(v)
         self.updates = int(state["updates"])

@@ -88,6 +88,45 @@ class StackedMLP(nn.Module):
                 x = torch.relu_(x)
         return x
 
+    def forward_groups(self, groups: slice, x: torch.Tensor) -> torch.Tensor:
+        """Outputs ``(K, N, out_dim)`` of the K networks ``groups`` (a slice, e.g. ``u::U``)
+        for inputs ``x`` of shape ``(K, N, in_dim)``; strided views, no weight copies."""
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b[groups], x, w[groups])
+            if i < last:
+                x = torch.relu_(x)
+        return x
+
+    @classmethod
+    def stack(cls, nets: Sequence[StackedMLP]) -> StackedMLP:
+        """One stack holding the groups of ``nets`` in order (all of the same widths)."""
+        first = nets[0]
+        if any(n.widths != first.widths for n in nets):
+            raise ValueError("only networks of the same widths stack")
+        out = cls(sum(n.groups for n in nets), first.in_dim, first.widths[1:-1], first.out_dim)
+        with torch.no_grad():
+            for i in range(len(out.weights)):
+                out.weights[i].copy_(torch.cat([n.weights[i] for n in nets]))
+                out.biases[i].copy_(torch.cat([n.biases[i] for n in nets]))
+        return out
+
+    def block(self, groups: slice) -> StackedMLP:
+        """The networks ``groups`` (a contiguous slice) as a stack of their own that shares this
+        one's storage: it sees every later change of these weights, and its ``state_dict`` is
+        the state of a stack of just those groups. Not trainable by itself."""
+        view = StackedMLP.__new__(StackedMLP)
+        nn.Module.__init__(view)
+        view.widths = self.widths
+        weights = [nn.Parameter(w.detach()[groups], requires_grad=False) for w in self.weights]
+        biases = [nn.Parameter(b.detach()[groups], requires_grad=False) for b in self.biases]
+        for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+            view.register_parameter(f"weight{i}", w)
+            view.register_parameter(f"bias{i}", b)
+        view.weights, view.biases = tuple(weights), tuple(biases)
+        view.groups = weights[0].shape[0]
+        return view
+
     def forward_group(self, g: int, x: torch.Tensor) -> torch.Tensor:
         """Outputs ``(N, out_dim)`` of network ``g`` alone for inputs ``x`` of shape ``(N, in_dim)``."""
         last = len(self.weights) - 1
@@ -96,6 +135,41 @@ class StackedMLP(nn.Module):
             if i < last:
                 x = torch.relu_(x)
         return x
+
+    @torch.no_grad()
+    def forward_saving(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Every layer's activation for inputs ``x`` ``(G, N, in_dim)``, for :meth:`backward_into_grads`.
+
+        Returns ``[x, h_1, ..., h_L]``: ``h_l`` ``(G, N, widths[l])`` is layer l's output after
+        its ReLU (the last, ``(G, N, out_dim)``, has none). No autograd graph is built.
+        """
+        acts = [x]
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu_(x)
+            acts.append(x)
+        return acts
+
+    @torch.no_grad()
+    def backward_into_grads(self, acts: list[torch.Tensor], d_out: torch.Tensor) -> None:
+        """Set every parameter's ``.grad`` to the gradient of a loss, by hand.
+
+        ``acts`` comes from :meth:`forward_saving`; ``d_out`` ``(G, N, out_dim)`` is the loss's
+        gradient with respect to the outputs. The arithmetic is the one autograd runs for
+        :meth:`forward` (tested): for ``h_l = relu(h_{l-1} W_l + b_l)``,
+        ``dW_l = h_{l-1}^T d_l``, ``db_l = sum_n d_l``, ``d_{l-1} = (d_l W_l^T) [h_{l-1} > 0]``;
+        the input's own gradient is never formed. Writing the few matrix products directly
+        avoids autograd's graph and engine, most of a small network's step on a CPU.
+        """
+        d = d_out
+        for i in range(len(self.weights) - 1, -1, -1):
+            w, b = self.weights[i], self.biases[i]
+            w.grad = torch.bmm(acts[i].transpose(1, 2), d)
+            b.grad = d.sum(dim=1, keepdim=True)
+            if i > 0:
+                d = torch.ops.aten.threshold_backward(torch.bmm(d, w.transpose(1, 2)), acts[i], 0)
 
     def macs_per_sample(self) -> int:
         """Multiply-adds of one network for one input vector: ``sum_l in_l out_l``."""

@@ -26,20 +26,41 @@ class Batch:
 
     Attributes
     ----------
-    obs, next_obs : Tensor, shape (G, N, R)
-        Raw observations (integer dtype).
+    observations : Tensor, shape (G, 2N, R)
+        Raw observations (integer dtype), both ends of each transition in one tensor so that
+        they are encoded, and (Double DQN) run through the online network, in one pass:
+        rows ``[:N]`` are the states, rows ``[N:]`` the next states.
     action : Tensor of int64, shape (G, N)
     reward : Tensor of float32, shape (G, N)
     next_legal : Tensor of bool, shape (G, N, K, 5)
     done : Tensor of bool, shape (G, N)
     """
 
-    obs: torch.Tensor
+    observations: torch.Tensor
     action: torch.Tensor
     reward: torch.Tensor
-    next_obs: torch.Tensor
     next_legal: torch.Tensor
     done: torch.Tensor
+
+    @classmethod
+    def of(cls, obs, action, reward, next_obs, next_legal, done) -> Batch:
+        """A batch from separate state and next-state tensors ``(G, N, R)``."""
+        return cls(torch.cat([obs, next_obs], dim=1), action, reward, next_legal, done)
+
+    @property
+    def size(self) -> int:
+        """Transitions per learner, N."""
+        return self.action.shape[1]
+
+    @property
+    def obs(self) -> torch.Tensor:
+        """States ``(G, N, R)`` (a view)."""
+        return self.observations[:, : self.size]
+
+    @property
+    def next_obs(self) -> torch.Tensor:
+        """Next states ``(G, N, R)`` (a view)."""
+        return self.observations[:, self.size :]
 
 
 class Replay:
@@ -72,8 +93,8 @@ class Replay:
         self.capacity = int(capacity)
         self.groups = int(groups)
         g, n = self.groups, self.capacity
-        self.obs = torch.zeros(g, n, raw_dim, dtype=obs_dtype)
-        self.next_obs = torch.zeros(g, n, raw_dim, dtype=obs_dtype)
+        # State and next state of a slot side by side: pairs[g, 0, i] and pairs[g, 1, i].
+        self.pairs = torch.zeros(g, 2, n, raw_dim, dtype=obs_dtype)
         self.action = torch.zeros(g, n, dtype=torch.int64)
         self.reward = torch.zeros(g, n, dtype=torch.float32)
         self.next_legal = torch.zeros(g, n, controlled, 5, dtype=torch.bool)
@@ -81,6 +102,18 @@ class Replay:
         self.pos = 0
         self.size = 0
         self._group_index = torch.arange(g)[:, None]
+        # Row of pairs[g, p, 0] in the (G * 2 * capacity, R) view, shape (G, 2, 1).
+        self._pair_rows = (torch.arange(g)[:, None, None] * 2 + torch.arange(2)[None, :, None]) * n
+
+    @property
+    def obs(self) -> torch.Tensor:
+        """Stored states ``(G, capacity, R)`` (a view)."""
+        return self.pairs[:, 0]
+
+    @property
+    def next_obs(self) -> torch.Tensor:
+        """Stored next states ``(G, capacity, R)`` (a view)."""
+        return self.pairs[:, 1]
 
     def __len__(self) -> int:
         return self.size
@@ -107,9 +140,12 @@ class Replay:
             )
             next_legal, done = next_legal[:, keep], done[keep]
             b = self.capacity
-        idx = (self.pos + torch.arange(b)) % self.capacity
-        self.obs[:, idx] = obs.to(self.obs.dtype)
-        self.next_obs[:, idx] = next_obs.to(self.obs.dtype)
+        if self.pos + b <= self.capacity:  # one contiguous block: slices, no index tensor
+            idx = slice(self.pos, self.pos + b)
+        else:
+            idx = (self.pos + torch.arange(b)) % self.capacity
+        self.pairs[:, 0, idx] = obs.to(self.pairs.dtype)
+        self.pairs[:, 1, idx] = next_obs.to(self.pairs.dtype)
         self.action[:, idx] = action
         self.reward[:, idx] = reward.to(torch.float32)
         self.next_legal[:, idx] = next_legal
@@ -117,23 +153,39 @@ class Replay:
         self.pos = int((self.pos + b) % self.capacity)
         self.size = min(self.size + b, self.capacity)
 
-    def sample(self, batch: int, rng: np.random.Generator) -> Batch:
-        """``batch`` transitions per learner, drawn uniformly with replacement."""
+    def draw_indices(self, batch: int, rngs) -> torch.Tensor:
+        """Slots ``(G, batch)`` drawn uniformly with replacement from the filled part.
+
+        ``rngs`` is one numpy Generator for all G learners, or a sequence of S generators
+        for S equal blocks of G / S learners (S seeds trained together): block s draws its
+        ``(G / S, batch)`` slots from generator s, exactly the draw a run of that seed alone
+        makes.
+        """
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay")
-        idx = torch.from_numpy(rng.integers(0, self.size, size=(self.groups, batch)))
-        flat = (self._group_index * self.capacity + idx).reshape(-1)  # rows of the (G * N) view
+        if isinstance(rngs, np.random.Generator):
+            return torch.from_numpy(rngs.integers(0, self.size, size=(self.groups, batch)))
+        per = self.groups // len(rngs)
+        return torch.from_numpy(
+            np.concatenate([r.integers(0, self.size, size=(per, batch)) for r in rngs])
+        )
+
+    def sample(self, batch: int, rngs) -> Batch:
+        """``batch`` transitions per learner, drawn by :meth:`draw_indices`."""
+        idx = self.draw_indices(batch, rngs)
         g, n = self.groups, self.capacity
+        flat = (self._group_index * n + idx).reshape(-1)  # rows of the (G * N) views
 
         def take(t: torch.Tensor) -> torch.Tensor:
             rows = t.reshape(g * n, *t.shape[2:]).index_select(0, flat)
             return rows.reshape(g, batch, *t.shape[2:])
 
+        pair_rows = (self._pair_rows + idx[:, None, :]).reshape(-1)
+        observations = self.pairs.reshape(g * 2 * n, -1).index_select(0, pair_rows)
         return Batch(
-            obs=take(self.obs),
+            observations=observations.reshape(g, 2 * batch, -1),
             action=take(self.action),
             reward=take(self.reward),
-            next_obs=take(self.next_obs),
             next_legal=take(self.next_legal),
             done=self.done.index_select(0, idx.reshape(-1)).reshape(g, batch),
         )
@@ -141,20 +193,30 @@ class Replay:
     # ------------------------------------------------------------------ checkpoints
     _FIELDS = ("obs", "next_obs", "action", "reward", "next_legal")
 
-    def state_dict(self) -> dict:
-        """The filled part of the buffer and its write position (tensors and ints only)."""
+    def state_dict(self, groups: slice | None = None) -> dict:
+        """The filled part of the buffer and its write position (tensors and ints only).
+
+        ``groups`` keeps only those learners (one seed's block of a multi-seed run); the
+        result is then the state of a replay of that many groups.
+        """
         n = self.size
-        out = {name: getattr(self, name)[:, :n].clone() for name in self._FIELDS}
+        keep = slice(None) if groups is None else groups
+        out = {name: getattr(self, name)[keep, :n].clone() for name in self._FIELDS}
         out.update(done=self.done[:n].clone(), pos=self.pos, size=n, capacity=self.capacity)
         return out
 
-    def load_state_dict(self, state: dict) -> None:
-        """Restore a buffer written by :meth:`state_dict` into one of the same shape."""
+    def load_state_dict(self, state: dict, groups: slice | None = None) -> None:
+        """Restore a buffer written by :meth:`state_dict` into one of the same shape.
+
+        ``groups`` loads it into those learners only (one seed's block); the write position
+        and fill level must then agree with what the other blocks hold.
+        """
         if int(state["capacity"]) != self.capacity:
             raise ValueError(f"replay capacity {state['capacity']} != {self.capacity}")
+        keep = slice(None) if groups is None else groups
         n = int(state["size"])
         for name in self._FIELDS:
-            dst = getattr(self, name)
+            dst = getattr(self, name)[keep]
             src = state[name]
             if src.shape[0] != dst.shape[0] or src.shape[2:] != dst.shape[2:]:
                 raise ValueError(

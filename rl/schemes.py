@@ -25,6 +25,12 @@ and its successors' slots stay -1). :meth:`Scheme.encode` makes the network inpu
 * ages divided by ``A_max``, so in (0, 1];
 * Co-MARL's chosen actions as one-hot moves (5) and one-hot clusters (C) per UAV slot,
   zeros for a slot not yet chosen.
+
+Seeds trained together. A scheme built with ``seeds=S`` plays S independent training runs
+at once: the simulator holds ``S * B`` episodes, seed-major (episodes ``[s B, (s + 1) B)``
+belong to seed s), and every learner-side array is ``(S * G, B, ...)``, seed-major too, so that
+seed s's G networks are groups ``[s G, (s + 1) G)`` of one stack. With S = 1 every reshaping
+below is a no-op view.
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ import torch
 from aoi_opt.instance import Instance
 from aoi_opt.simulator import StepResult, SwarmState
 
-from .dqn import DQNLearner, exploration, legal_action_mask, select_actions
+from .dqn import QNetworks, exploration, legal_action_mask, select_actions
 from .errors import ActionSpaceTooLarge, RLConfigError
 
 __all__ = ["Scheme", "CRL", "CoMARL", "PCoMARL", "DMARL", "make_scheme", "SCHEME_CLASSES"]
@@ -61,8 +67,11 @@ class Scheme:
     name = "scheme"
     controlled = 1
 
-    def __init__(self, instance: Instance):
+    def __init__(self, instance: Instance, seeds: int = 1):
         s = instance.scenario
+        if seeds < 1:
+            raise RLConfigError("seeds", f"must be an integer >= 1, got {seeds}")
+        self.seeds = int(seeds)
         self.instance = instance
         self.n_uavs = s.uavs
         self.n_clusters = s.n_clusters
@@ -92,9 +101,30 @@ class Scheme:
         cells = [sx, sy] * n_cell_pairs
         return torch.tensor(cells + [1.0 / self.a_max] * self.n_clusters, dtype=torch.float32)
 
+    # ------------------------------------------------------------------ seed layout
+    def by_seed(self, x):
+        """``(G, S B, ...)`` -> ``(S G, B, ...)``: episodes of seed s to its block of groups."""
+        g, sb = x.shape[0], x.shape[1]
+        if self.seeds == 1:
+            return x
+        b = sb // self.seeds
+        rest = tuple(x.shape[2:])
+        return x.reshape(g, self.seeds, b, *rest).swapaxes(0, 1).reshape(self.seeds * g, b, *rest)
+
+    def from_seed(self, x):
+        """``(S G, B, ...)`` -> ``(G, S B, ...)``, the inverse of :meth:`by_seed`."""
+        if self.seeds == 1:
+            return x
+        sg, b = x.shape[0], x.shape[1]
+        g = sg // self.seeds
+        rest = tuple(x.shape[2:])
+        return x.reshape(self.seeds, g, b, *rest).swapaxes(0, 1).reshape(g, self.seeds * b, *rest)
+
     # ------------------------------------------------------------------ episode state
     def reset(self, batch: int) -> None:
-        """Start ``batch`` new episodes (clears any per-learner memory)."""
+        """Start ``batch`` new episodes (``S B`` with S seeds; clears any per-learner memory)."""
+        if batch % self.seeds:
+            raise ValueError(f"{batch} episodes do not split into {self.seeds} seeds")
         self.batch = batch
 
     # ------------------------------------------------------------------ observations
@@ -106,32 +136,35 @@ class Scheme:
         return np.broadcast_to(state.ages[None], (self.n_uavs, *state.ages.shape))
 
     def observe(self, state: SwarmState) -> torch.Tensor:
-        """Raw observations ``(G, B, R)``: own cell ``(i, j)`` and the AoI vector seen."""
+        """Raw observations ``(S G, B, R)``: own cell ``(i, j)`` and the AoI vector seen."""
         i, j = self._cells_ij(state)
         raw = np.empty((self.n_uavs, state.batch, self.raw_dim), dtype=self._np_dtype)
         raw[:, :, 0] = i.T
         raw[:, :, 1] = j.T
         raw[:, :, 2 : 2 + self.n_clusters] = self._ages_seen(state)
-        return torch.from_numpy(raw)
+        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw)))
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         """Network inputs ``(G, N, in_dim)`` of raw observations ``(G, N, R)``."""
         return raw.to(torch.float32) * self._scale
 
     def group_legal(self, legal: np.ndarray) -> np.ndarray:
-        """Legal moves per learner, ``(G, B, K, 5)``, from the simulator's ``(B, U, 5)``."""
-        return legal.transpose(1, 0, 2)[:, :, None, :]
+        """Legal moves per learner, ``(S G, B, K, 5)``, from the simulator's ``(S B, U, 5)``."""
+        return self.by_seed(legal.transpose(1, 0, 2)[:, :, None, :])
 
     # ------------------------------------------------------------------ acting
     def act(
         self,
-        learner: DQNLearner,
+        learner: QNetworks,
         state: SwarmState,
         legal: np.ndarray,
         eps: float,
-        rng: np.random.Generator | None,
+        rng,
     ) -> tuple[torch.Tensor, np.ndarray]:
-        """Raw observations ``(G, B, R)`` and masked epsilon-greedy actions ``(G, B)``."""
+        """Raw observations ``(S G, B, R)`` and masked epsilon-greedy actions ``(S G, B)``.
+
+        ``rng``: one numpy Generator, or S of them (one per seed); None when ``eps == 0``.
+        """
         raw = self.observe(state)
         q = learner.q_values(self.encode(raw))
         return raw, select_actions(q, self.group_legal(legal), self.n_clusters, eps, rng)
@@ -141,14 +174,14 @@ class Scheme:
         return self.observe(state)
 
     def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Moves and clusters ``(B, U)`` of actions ``(G, B)``."""
-        a = actions.T
+        """Moves and clusters ``(S B, U)`` of actions ``(S G, B)``."""
+        a = self.from_seed(actions).T
         return a // self.n_clusters, a % self.n_clusters
 
     # ------------------------------------------------------------------ rewards
     def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
-        """Rewards ``(G, B)`` of the frame just played (and update any per-learner memory)."""
-        return out.rewards.T
+        """Rewards ``(S G, B)`` of the frame just played (and update any per-learner memory)."""
+        return self.by_seed(out.rewards.T)
 
 
 class PCoMARL(Scheme):
@@ -181,8 +214,8 @@ class DMARL(Scheme):
     def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
         own = clusters[:, :, None] == np.arange(self.n_clusters)  # (B, U, C)
         self.estimate = np.where(own, 1, np.minimum(self.estimate + 1, self.a_max))
-        aoi_hat = self.estimate @ self.cluster_weights  # (B, U)
-        return (-aoi_hat - self.reward_power_coef * out.uav_power).T
+        aoi_hat = self.estimate @ self.cluster_weights  # (S B, U)
+        return self.by_seed((-aoi_hat - self.reward_power_coef * out.uav_power).T)
 
 
 class CoMARL(Scheme):
@@ -192,8 +225,8 @@ class CoMARL(Scheme):
 
     name = "co-marl"
 
-    def __init__(self, instance: Instance):
-        super().__init__(instance)
+    def __init__(self, instance: Instance, seeds: int = 1):
+        super().__init__(instance, seeds)
         self.raw_dim = 2 + self.n_clusters + self.n_uavs
         self.order = np.arange(self.n_uavs)
         rank = np.empty(self.n_uavs, dtype=np.int64)
@@ -214,19 +247,20 @@ class CoMARL(Scheme):
         return 2 + self.n_clusters + self.n_uavs * (5 + self.n_clusters)
 
     def observe(self, state: SwarmState) -> torch.Tensor:
-        """Raw observations before any UAV has chosen: every action slot -1."""
+        """Raw observations ``(S G, B, R)`` before any UAV has chosen: every action slot -1."""
         i, j = self._cells_ij(state)
         c = self.n_clusters
         raw = np.full((self.n_uavs, state.batch, self.raw_dim), -1, dtype=self._np_dtype)
         raw[:, :, 0] = i.T
         raw[:, :, 1] = j.T
         raw[:, :, 2 : 2 + c] = state.ages[None]
-        return torch.from_numpy(raw)
+        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw)))
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
-        base = raw[..., : 2 + self.n_clusters].to(torch.float32) * self._scale
-        chosen = raw[..., 2 + self.n_clusters :].to(torch.int64) + 1  # (G, N, U), 0 = not chosen
-        hot = self._hot_table[chosen].flatten(-2)
+        c = self.n_clusters
+        base = raw[..., : 2 + c] * self._scale
+        chosen = raw[..., 2 + c :].to(torch.int64) + 1  # (G, N, U), 0 = not chosen
+        hot = torch.nn.functional.embedding(chosen, self._hot_table).flatten(-2)
         return torch.cat([base, hot], dim=-1)
 
     def act(self, learner, state, legal, eps, rng):
@@ -235,29 +269,38 @@ class CoMARL(Scheme):
         The exploration draws of all UAVs are made first (they do not depend on the greedy
         choices); then each UAV in order takes its greedy or random action. While UAV u
         decides, exactly its predecessors have chosen, so its input is its own cell and AoI
-        followed by the one-hot choices made so far (zeros for the rest).
+        followed by the one-hot choices made so far (zeros for the rest). With S seeds, UAV
+        u's S networks (groups u, U + u, ...) run as one batched call.
         """
-        c, u_n, b = self.n_clusters, self.n_uavs, state.batch
-        raw = self.observe(state)
-        base = raw[..., : 2 + c].to(torch.float32) * self._scale  # (U, B, 2 + C)
+        c, u_n, sn = self.n_clusters, self.n_uavs, self.seeds
+        raw = self.observe(state)  # (S U, B, R)
+        b = raw.shape[1]
+        base = (raw[..., : 2 + c] * self._scale).view(sn, u_n, b, 2 + c)
         width = 5 + c
-        chosen_hot = torch.zeros(b, u_n * width)
-        legal_g = self.group_legal(legal)
-        illegal = ~legal_action_mask(torch.from_numpy(legal_g), c)  # (U, B, 5C)
+        chosen_hot = torch.zeros(sn, b, u_n * width)
+        legal_g = self.group_legal(legal)  # (S U, B, 1, 5)
+        illegal = (~legal_action_mask(torch.from_numpy(legal_g), c)).view(sn, u_n, b, 5 * c)
         drawn = exploration(legal_g, c, eps, rng)
-        actions = np.empty((u_n, b), dtype=np.int64)
+        if drawn is not None:
+            explore = drawn[0].reshape(sn, u_n, b)
+            random = drawn[1].reshape(sn, u_n, b)
+        actions = np.empty((sn, u_n, b), dtype=np.int64)
         for u in self.order:
             u = int(u)
-            q = learner.q_values_group(u, torch.cat([base[u], chosen_hot], dim=1))
-            a = q.masked_fill_(illegal[u], -torch.inf).argmax(dim=1).numpy()
+            x = torch.cat([base[:, u], chosen_hot], dim=2)  # (S, B, in)
+            q = learner.q_values_groups(slice(u, None, u_n), x)
+            a = q.masked_fill_(illegal[:, u], -torch.inf).argmax(dim=2).numpy()
             if drawn is not None:
-                a = np.where(drawn[0][u], drawn[1][u], a)
-            actions[u] = a
-            chosen_hot[:, u * width : (u + 1) * width] = self._hot_table[torch.from_numpy(a) + 1]
+                a = np.where(explore[:, u], random[:, u], a)
+            actions[:, u] = a
+            chosen_hot[:, :, u * width : (u + 1) * width] = self._hot_table[torch.from_numpy(a) + 1]
         # Action slots of the stored observations: v's action where v precedes u, else -1.
-        slots = np.where(self._precedes[:, None, :], actions.T[None], -1)  # (U, B, U)
-        raw[..., 2 + c :] = torch.from_numpy(slots.astype(raw.numpy().dtype))
-        return raw, actions
+        per_episode = actions.transpose(0, 2, 1)[:, None]  # (S, 1, B, U)
+        slots = np.where(self._precedes[None, :, None, :], per_episode, -1)  # (S, U, B, U)
+        raw[..., 2 + c :] = torch.from_numpy(
+            slots.reshape(sn * u_n, b, u_n).astype(raw.numpy().dtype)
+        )
+        return raw, actions.reshape(sn * u_n, b)
 
     def final_observation(self, learner, state, legal, eps, rng):
         return self.act(learner, state, legal, eps, rng)[0]
@@ -269,8 +312,14 @@ class CRL(Scheme):
 
     name = "c-rl"
 
-    def __init__(self, instance: Instance, max_joint_actions: int = 1 << 18, hidden_last: int = 64):
-        super().__init__(instance)
+    def __init__(
+        self,
+        instance: Instance,
+        max_joint_actions: int = 1 << 18,
+        hidden_last: int = 64,
+        seeds: int = 1,
+    ):
+        super().__init__(instance, seeds)
         u, c = self.n_uavs, self.n_clusters
         joint = (5 * c) ** u
         if joint > max_joint_actions:
@@ -295,16 +344,16 @@ class CRL(Scheme):
         raw[0, :, 0 : 2 * self.n_uavs : 2] = i
         raw[0, :, 1 : 2 * self.n_uavs : 2] = j
         raw[0, :, 2 * self.n_uavs :] = state.ages
-        return torch.from_numpy(raw)
+        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw)))
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         return raw.to(torch.float32) * self._scale
 
     def group_legal(self, legal: np.ndarray) -> np.ndarray:
-        return legal[None]
+        return self.by_seed(legal[None])
 
     def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        joint = actions[0]
+        joint = self.from_seed(actions)[0]
         base = 5 * self.n_clusters
         sub = np.empty((joint.shape[0], self.n_uavs), dtype=np.int64)
         for k in range(self.n_uavs - 1, -1, -1):
@@ -313,16 +362,21 @@ class CRL(Scheme):
         return sub // self.n_clusters, sub % self.n_clusters
 
     def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
-        return -out.cost[None]
+        return self.by_seed(-out.cost[None])
 
 
 SCHEME_CLASSES = {cls.name: cls for cls in (CRL, CoMARL, PCoMARL, DMARL)}
 
 
 def make_scheme(
-    name: str, instance: Instance, max_joint_actions: int = 1 << 18, hidden_last: int = 64
+    name: str,
+    instance: Instance,
+    max_joint_actions: int = 1 << 18,
+    hidden_last: int = 64,
+    seeds: int = 1,
 ) -> Scheme:
-    """The scheme called ``name`` (``c-rl``, ``co-marl``, ``pco-marl``, ``d-marl``) on ``instance``.
+    """The scheme called ``name`` (``c-rl``, ``co-marl``, ``pco-marl``, ``d-marl``) on ``instance``,
+    for ``seeds`` runs played together (see the module docstring).
 
     Raises
     ------
@@ -334,5 +388,5 @@ def make_scheme(
     if name not in SCHEME_CLASSES:
         raise RLConfigError("scheme", f"got {name!r}; allowed: {', '.join(SCHEME_CLASSES)}")
     if name == "c-rl":
-        return CRL(instance, max_joint_actions=max_joint_actions, hidden_last=hidden_last)
-    return SCHEME_CLASSES[name](instance)
+        return CRL(instance, max_joint_actions, hidden_last, seeds)
+    return SCHEME_CLASSES[name](instance, seeds)

@@ -11,12 +11,23 @@ initial weights (a ``torch.Generator``) and one numpy ``Generator`` for every ex
 and replay sample. Evaluation episodes use their own seed and no training randomness, so the
 same seed gives the same run, with or without evaluations, checkpoints and resumes.
 
-Outputs in ``out_dir`` (when set): ``config.json`` (both configs, scheme, instance digest),
-``metrics.csv`` (one row per batch of episodes, evaluation columns filled when evaluated),
-``checkpoint.pt`` (everything, see :mod:`rl.checkpoint`; every ``checkpoint_every`` episodes,
-at the end, and after Ctrl-C), ``policy.pt`` (the same without the replay, at the end) and
-``best.pt`` (the networks of the best greedy evaluation so far, without the replay; the
-greedy policy of a DQN swarm can swing between evaluations, so both are kept).
+Seeds in one process: ``Trainer(..., seeds=(0, 1, 2))`` trains S independent runs as one
+stacked set of ``S x G`` networks (one matrix product per layer for all of them), each seed
+with its own replay block, random streams, exploration schedule, metrics and checkpoints
+(see :mod:`rl.schemes` for the layout). A seed trained in a batch gives the same networks as
+the same seed trained alone, bit for bit (tested): every network sees only its own
+inputs, the loss is a sum over networks and Adam is elementwise.
+
+Outputs in ``out_dir`` (when set; with S > 1 seeds, one such folder ``out_dir/seed-<s>`` per
+seed, each the folder of a single run that can also be resumed alone): ``config.json``
+(both configs, scheme, instance digest), ``metrics.csv`` (one row per batch of episodes,
+evaluation columns filled when evaluated), ``checkpoint.pt`` (everything, see
+:mod:`rl.checkpoint`; every ``checkpoint_every`` episodes, at the end, and after Ctrl-C) and
+the generation before it, ``checkpoint-prev.pt`` (a resume falls back to it when the newest
+is unreadable, and seeds of a batch resume from the newest generation they all hold),
+``policy.pt`` (the same without the replay, at the end) and ``best.pt`` (the networks of the
+best greedy evaluation so far, without the replay; the greedy policy of a DQN swarm can swing
+between evaluations, so both are kept). Every file is written atomically.
 
 Ctrl-C once: the running batch of episodes (at most T frames) finishes, an exact checkpoint is
 written and :meth:`Trainer.train` returns. Ctrl-C twice: stop at once; the checkpoint then
@@ -26,12 +37,16 @@ written is marked ``exact = False`` (the interrupted batch's frames stay in repl
 from __future__ import annotations
 
 import csv
+import io
 import math
+import os
 import signal
+import sys
 import threading
 import time
 import warnings
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,19 +54,25 @@ import numpy as np
 import torch
 
 from aoi_opt.instance import Instance
-from aoi_opt.io import write_json_atomic
+from aoi_opt.io import atomic_write_bytes, write_json_atomic
 from aoi_opt.policy import PolicyScore, evaluate_policy
 from aoi_opt.simulator import SwarmSimulator
 
-from .checkpoint import instance_from_dict, load_checkpoint, save_checkpoint
+from .checkpoint import (
+    CHECKPOINT_NAME,
+    PREVIOUS_NAME,
+    instance_from_dict,
+    load_checkpoint,
+    save_checkpoint,
+)
 from .config import DQNConfig, TrainConfig
 from .dqn import DQNLearner
-from .errors import CheckpointError
+from .errors import CheckpointError, RLConfigError
 from .policy import LearnedPolicy
 from .replay import Replay
 from .schemes import make_scheme
 
-__all__ = ["Trainer", "TrainResult", "METRIC_FIELDS"]
+__all__ = ["Trainer", "TrainResult", "SeedResult", "METRIC_FIELDS", "seed_folder"]
 
 #: Columns of ``metrics.csv``.
 METRIC_FIELDS = (
@@ -73,36 +94,89 @@ METRIC_FIELDS = (
 
 
 @dataclass
+class SeedResult:
+    """One seed's part of a :class:`TrainResult`.
+
+    Attributes
+    ----------
+    seed : int
+    final_eval : PolicyScore or None
+        Greedy evaluation at the end (None when stopped early or not evaluated).
+    rows : list of dict
+        Metric rows written in this call (see :data:`METRIC_FIELDS`).
+    """
+
+    seed: int
+    final_eval: PolicyScore | None = None
+    rows: list = field(default_factory=list)
+
+
+@dataclass
 class TrainResult:
     """What :meth:`Trainer.train` returns.
 
     Attributes
     ----------
     episodes_done : int
+        Episodes done by each seed.
     frames_per_s : float
-        Training frames (episode-frames) per second of wall time in this call.
-    final_eval : PolicyScore or None
-        Greedy evaluation at the end (None when stopped early).
-    rows : list of dict
-        Metric rows written in this call (see :data:`METRIC_FIELDS`).
+        Training frames (episode-frames, all seeds together) per second of wall time in this
+        call.
+    runs : list of SeedResult
+        One per seed, in the trainer's seed order.
     interrupted : bool
     """
 
     episodes_done: int
     frames_per_s: float
-    final_eval: PolicyScore | None
-    rows: list = field(default_factory=list)
+    runs: list = field(default_factory=list)
     interrupted: bool = False
+
+    @property
+    def final_eval(self) -> PolicyScore | None:
+        """The first seed's final evaluation (the only one of a single-seed run)."""
+        return self.runs[0].final_eval
+
+    @property
+    def rows(self) -> list:
+        """The first seed's metric rows."""
+        return self.runs[0].rows
+
+
+def seed_folder(out_dir: str | Path, seed: int) -> Path:
+    """Folder of seed ``seed`` in the run folder of several seeds trained together."""
+    return Path(out_dir) / f"seed-{seed}"
+
+
+class _SeedRun:
+    """What one seed of a batch owns: its config, random streams and progress records."""
+
+    def __init__(self, config: TrainConfig, envs: int):
+        self.config = config
+        init_ss, explore_ss = np.random.SeedSequence(config.seed).spawn(2)
+        self.init_generator = torch.Generator().manual_seed(int(init_ss.generate_state(1)[0]))
+        self.rng = np.random.default_rng(explore_ss)
+        self.best_objective: float | None = None
+        self.best_episodes = 0
+        self.recent_aoi: deque[float] = deque(maxlen=max(100, envs))
+        self.last_stats = {"loss": math.nan, "q": math.nan}
+
+    @property
+    def out_dir(self) -> Path | None:
+        return Path(self.config.out_dir) if self.config.out_dir else None
 
 
 class Trainer:
-    """Trains one scheme's learners on one instance.
+    """Trains one scheme's learners on one instance, for one seed or several together.
 
     Parameters
     ----------
     instance : Instance
     config : TrainConfig
     dqn : DQNConfig, optional
+    seeds : sequence of int, optional
+        Seeds trained together (default: ``(config.seed,)``). With more than one, seed s
+        writes into ``seed_folder(config.out_dir, s)``; every other setting is shared.
 
     Examples
     --------
@@ -111,32 +185,75 @@ class Trainer:
     >>> tr = Trainer(inst, TrainConfig(scheme="pco-marl", episodes=8, envs=4))
     >>> tr.train(progress=False, evaluate=False).episodes_done
     8
+    >>> Trainer(inst, TrainConfig(scheme="pco-marl", episodes=8, envs=4), seeds=(0, 1)).seeds
+    (0, 1)
     """
 
-    def __init__(self, instance: Instance, config: TrainConfig, dqn: DQNConfig | None = None):
+    def __init__(
+        self,
+        instance: Instance,
+        config: TrainConfig,
+        dqn: DQNConfig | None = None,
+        seeds: Sequence[int] | None = None,
+    ):
+        seeds = (config.seed,) if seeds is None else tuple(int(x) for x in seeds)
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise RLConfigError("seeds", f"need one or more distinct seeds, got {list(seeds)}")
         self.instance = instance
-        self.config = config
+        self.seeds = seeds
         self.dqn = dqn if dqn is not None else DQNConfig()
+        several = len(seeds) > 1
+        self.runs = [_SeedRun(self._seed_config(config, x, several), config.envs) for x in seeds]
+        self.config = self.runs[0].config if len(seeds) == 1 else config
         self.sim = SwarmSimulator(instance)
+        n = len(seeds)
         self.scheme = make_scheme(
-            config.scheme, instance, config.max_joint_actions, hidden_last=self.dqn.hidden[-1]
+            config.scheme,
+            instance,
+            config.max_joint_actions,
+            hidden_last=self.dqn.hidden[-1],
+            seeds=n,
         )
-        init_ss, explore_ss = np.random.SeedSequence(config.seed).spawn(2)
-        self.init_generator = torch.Generator().manual_seed(int(init_ss.generate_state(1)[0]))
-        self.rng = np.random.default_rng(explore_ss)
         s = self.scheme
+        self.groups = s.groups  # networks of one seed
         self.learner = DQNLearner(
-            s.groups, s.in_dim, s.n_clusters, s.controlled, self.dqn, self.init_generator
+            n * s.groups,
+            s.in_dim,
+            s.n_clusters,
+            s.controlled,
+            self.dqn,
+            [r.init_generator for r in self.runs],
         )
-        self.replay = Replay(self.dqn.replay_size, s.groups, s.raw_dim, s.controlled, s.obs_dtype)
+        self.replay = Replay(
+            self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, s.obs_dtype
+        )
         self.episodes_done = 0
-        self.frames = 0
+        self.frames = 0  # episode-frames of each seed
         self.update_credit = 0.0
-        self.reward_mean: torch.Tensor | None = None
-        self.best_objective: float | None = None
-        self.best_episodes = 0
-        self.recent_aoi: deque[float] = deque(maxlen=max(100, config.envs))
-        self._last_stats = {"loss": math.nan, "q": math.nan}
+        self.reward_mean: torch.Tensor | None = None  # (S G,)
+        self._last_update = None
+
+    @staticmethod
+    def _seed_config(config: TrainConfig, seed: int, several: bool) -> TrainConfig:
+        """Seed ``seed``'s own config: its seed and, among several, its own folder."""
+        out = config.out_dir
+        if several and out:
+            out = str(seed_folder(out, seed))
+        return config.replace(seed=seed, out_dir=out)
+
+    # ------------------------------------------------------------------ single-seed view
+    @property
+    def rng(self) -> np.random.Generator:
+        """The first seed's numpy stream (the only one of a single-seed run)."""
+        return self.runs[0].rng
+
+    @property
+    def init_generator(self) -> torch.Generator:
+        return self.runs[0].init_generator
+
+    @property
+    def rngs(self) -> list[np.random.Generator]:
+        return [r.rng for r in self.runs]
 
     # ------------------------------------------------------------------ schedule
     @property
@@ -144,7 +261,7 @@ class Trainer:
         return self.config.episodes * self.sim.horizon
 
     def epsilon(self, frames: int | None = None) -> float:
-        """Exploration rate after ``frames`` training frames (default: now)."""
+        """Exploration rate after ``frames`` training frames of a seed (default: now)."""
         d = self.dqn
         f = self.frames if frames is None else frames
         span = d.eps_decay * self.total_frames
@@ -153,22 +270,25 @@ class Trainer:
         return d.eps_start + (d.eps_end - d.eps_start) * min(1.0, f / span)
 
     # ------------------------------------------------------------------ one batch
-    def play_batch(self, batch: int) -> dict:
-        """Play ``batch`` training episodes in parallel, learning as they go.
+    def play_batch(self, batch: int) -> list[dict]:
+        """Play ``batch`` training episodes of every seed in parallel, learning as they go.
 
-        Returns the episodes' mean average AoI and mean P1 objective, and the last loss and
-        mean Q of the gradient steps taken (nan before learning starts).
+        Returns, per seed, the episodes' mean average AoI and mean P1 objective and their
+        per-episode average AoI.
         """
-        sim, scheme, learner, rng = self.sim, self.scheme, self.learner, self.rng
+        sim, scheme, learner = self.sim, self.scheme, self.learner
+        rngs = self.rngs if len(self.runs) > 1 else self.rng
+        n_seeds = len(self.runs)
         scale = self.dqn.reward_scale
         bootstrap = self.dqn.bootstrap_at_horizon
         horizon = sim.horizon
-        state = sim.reset(batch)
-        scheme.reset(batch)
-        raw, actions = scheme.act(learner, state, sim.legal_moves(state), self.epsilon(), rng)
-        aoi_sum = np.zeros(batch)
-        cost_sum = np.zeros(batch)
-        reward_sum = torch.zeros(scheme.groups, dtype=torch.float64)
+        episodes = n_seeds * batch
+        state = sim.reset(episodes)
+        scheme.reset(episodes)
+        raw, actions = scheme.act(learner, state, sim.legal_moves(state), self.epsilon(), rngs)
+        aoi_sum = np.zeros(episodes)
+        cost_sum = np.zeros(episodes)
+        reward_sum = torch.zeros(learner.groups, dtype=torch.float64)
         started = self.reward_mean is not None
         for t in range(horizon):
             moves, clusters = scheme.decode(actions)
@@ -177,11 +297,11 @@ class Trainer:
             self.frames += batch
             eps = self.epsilon()
             if t < horizon - 1:
-                next_raw, next_actions = scheme.act(learner, out.state, out.legal, eps, rng)
+                next_raw, next_actions = scheme.act(learner, out.state, out.legal, eps, rngs)
             else:
-                next_raw = scheme.final_observation(learner, out.state, out.legal, eps, rng)
+                next_raw = scheme.final_observation(learner, out.state, out.legal, eps, rngs)
                 next_actions = None
-            done = np.zeros(batch, dtype=bool) if bootstrap else out.done
+            done = np.zeros(batch, dtype=bool) if bootstrap else out.done[:batch]
             scaled = torch.from_numpy(np.ascontiguousarray(rewards * scale, dtype=np.float32))
             self.replay.add(
                 raw,
@@ -198,12 +318,23 @@ class Trainer:
             state, raw, actions = out.state, next_raw, next_actions
         if started:  # a batch that began before learning does not move the mean
             self._track_reward((reward_sum / (batch * horizon)).to(torch.float32))
-        return {
-            "average_aoi": float(aoi_sum.mean() / horizon),
-            "objective": float(cost_sum.mean() / horizon),
-            "per_episode_aoi": aoi_sum / horizon,
-            **self._last_stats,
-        }
+        if self._last_update is not None:
+            for run, loss, q in zip(
+                self.runs, self._last_update.loss, self._last_update.q, strict=True
+            ):
+                run.last_stats = {"loss": loss, "q": q}
+            self._last_update = None
+        per_episode = (aoi_sum / horizon).reshape(n_seeds, batch)
+        objective = (cost_sum / horizon).reshape(n_seeds, batch)
+        return [
+            {
+                "average_aoi": float(per_episode[i].mean()),
+                "objective": float(objective[i].mean()),
+                "per_episode_aoi": per_episode[i],
+                **run.last_stats,
+            }
+            for i, run in enumerate(self.runs)
+        ]
 
     def _track_reward(self, batch_mean: torch.Tensor) -> None:
         """Reward centering: ``r_mean += rate * (mean of the last batch of episodes - r_mean)``."""
@@ -219,26 +350,31 @@ class Trainer:
         if self.reward_mean is None:  # centering starts from the replay's mean reward
             self.reward_mean = self.replay.reward[:, : len(self.replay)].mean(dim=1)
         offset = self.reward_mean if d.reward_centering else None
+        rngs = self.rngs if len(self.runs) > 1 else self.rng
         for _ in range(n):
-            batch = self.replay.sample(d.batch_size, self.rng)
-            self._last_stats = self.learner.update(batch, self.scheme.encode, offset)
+            batch = self.replay.sample(d.batch_size, rngs)
+            self._last_update = self.learner.update(batch, self.scheme.encode, offset)
 
     # ------------------------------------------------------------------ evaluation
-    def policy(self) -> LearnedPolicy:
-        """Greedy policy of the current networks (a fresh scheme object; shares the networks)."""
+    def policy(self, index: int = 0) -> LearnedPolicy:
+        """Greedy policy of the current networks of seed number ``index`` (a fresh scheme
+        object; shares the networks)."""
         scheme = make_scheme(
             self.config.scheme,
             self.instance,
             self.config.max_joint_actions,
             hidden_last=self.dqn.hidden[-1],
         )
-        return LearnedPolicy(self.learner, scheme)
+        networks = self.learner if len(self.runs) == 1 else self.learner.greedy_view(index)
+        return LearnedPolicy(networks, scheme)
 
-    def evaluate(self, episodes: int | None = None, seed: int | None = None) -> PolicyScore:
-        """Greedy score on P1 through :func:`aoi_opt.policy.evaluate_policy`."""
+    def evaluate(
+        self, episodes: int | None = None, seed: int | None = None, index: int = 0
+    ) -> PolicyScore:
+        """Greedy score on P1 of seed number ``index``, through :func:`aoi_opt.policy.evaluate_policy`."""
         c = self.config
         return evaluate_policy(
-            self.policy(),
+            self.policy(index),
             self.instance,
             episodes=episodes or c.eval_episodes,
             batch_size=1024,
@@ -257,16 +393,14 @@ class Trainer:
         """
         c = self.config
         torch.set_num_threads(c.threads)
-        out_dir = Path(c.out_dir) if c.out_dir else None
-        if out_dir is not None:
-            self._write_config(out_dir)
-            self._truncate_metrics(out_dir / "metrics.csv")
+        for run in self.runs:
+            if run.out_dir is not None:
+                self._prepare_folder(run)
         stop = {"requested": False}
         restore = self._install_sigint(stop)
         bar = self._bar() if progress else None
-        rows: list[dict] = []
+        results = [SeedResult(run.config.seed) for run in self.runs]
         start_frames, start = self.frames, time.perf_counter()
-        final_eval = None
         interrupted = False
         try:
             while self.episodes_done < c.episodes and not stop["requested"]:
@@ -274,31 +408,25 @@ class Trainer:
                 stats = self.play_batch(b)
                 before = self.episodes_done
                 self.episodes_done += b
-                self.recent_aoi.extend(stats["per_episode_aoi"].tolist())
                 wall = time.perf_counter() - start
-                fps = (self.frames - start_frames) / max(wall, 1e-9)
-                row = self._row(stats, wall, fps)
+                fps = len(self.runs) * (self.frames - start_frames) / max(wall, 1e-9)
                 last = self.episodes_done >= c.episodes
-                if evaluate and (last or _crossed(before, self.episodes_done, c.eval_every)):
-                    score = self.evaluate()
-                    row.update(
-                        eval_objective=score.objective,
-                        eval_objective_ci95=score.objective_ci,
-                        eval_average_aoi=score.average_aoi,
-                        eval_power_term=score.power_term,
-                    )
-                    if last:
-                        final_eval = score
-                    if self.best_objective is None or score.objective < self.best_objective:
-                        self.best_objective = score.objective
-                        self.best_episodes = self.episodes_done
-                        if out_dir is not None:
-                            self.save(out_dir / "best.pt", include_replay=False)
-                rows.append(row)
-                if out_dir is not None:
-                    self._append_metrics(out_dir / "metrics.csv", row)
-                    if _crossed(before, self.episodes_done, c.checkpoint_every) or last:
-                        self.save(out_dir / "checkpoint.pt")
+                evaluating = evaluate and (
+                    last or _crossed(before, self.episodes_done, c.eval_every)
+                )
+                checkpointing = last or _crossed(before, self.episodes_done, c.checkpoint_every)
+                for i, (run, st, res) in enumerate(zip(self.runs, stats, results, strict=True)):
+                    run.recent_aoi.extend(st["per_episode_aoi"].tolist())
+                    row = self._row(st, wall, fps)
+                    if evaluating:
+                        score = self._evaluate_into(row, i)
+                        if last:
+                            res.final_eval = score
+                    res.rows.append(row)
+                    if run.out_dir is not None:
+                        self._append_metrics(run.out_dir / "metrics.csv", row)
+                        if checkpointing:
+                            self.save_seed(i)
                 if bar is not None:
                     bar.update(b)
                     bar.set_postfix_str(self._postfix(fps))
@@ -306,20 +434,42 @@ class Trainer:
                     stop["requested"] = True
             if stop["requested"] and self.episodes_done < c.episodes:
                 interrupted = True
-                if out_dir is not None:
-                    self.save(out_dir / "checkpoint.pt")
+                self._save_all()
         except KeyboardInterrupt:
             interrupted = True
-            if out_dir is not None:
-                self.save(out_dir / "checkpoint.pt", exact=False)
+            self._save_all(exact=False)
         finally:
             restore()
             if bar is not None:
                 bar.close()
-        if out_dir is not None and not interrupted:
-            self.save(out_dir / "policy.pt", include_replay=False)
-        fps = (self.frames - start_frames) / max(time.perf_counter() - start, 1e-9)
-        return TrainResult(self.episodes_done, fps, final_eval, rows, interrupted)
+        if not interrupted:
+            for i, run in enumerate(self.runs):
+                if run.out_dir is not None:
+                    self.save_seed(i, run.out_dir / "policy.pt", include_replay=False)
+        fps = len(self.runs) * (self.frames - start_frames) / max(time.perf_counter() - start, 1e-9)
+        return TrainResult(self.episodes_done, fps, results, interrupted)
+
+    def _evaluate_into(self, row: dict, index: int) -> PolicyScore:
+        """Evaluate seed number ``index`` greedily, fill the row's columns, keep its best."""
+        run = self.runs[index]
+        score = self.evaluate(index=index)
+        row.update(
+            eval_objective=score.objective,
+            eval_objective_ci95=score.objective_ci,
+            eval_average_aoi=score.average_aoi,
+            eval_power_term=score.power_term,
+        )
+        if run.best_objective is None or score.objective < run.best_objective:
+            run.best_objective = score.objective
+            run.best_episodes = self.episodes_done
+            if run.out_dir is not None:
+                self.save_seed(index, run.out_dir / "best.pt", include_replay=False)
+        return score
+
+    def _save_all(self, exact: bool = True) -> None:
+        for i, run in enumerate(self.runs):
+            if run.out_dir is not None:
+                self.save_seed(i, exact=exact)
 
     def _row(self, stats: dict, wall: float, fps: float) -> dict:
         row = dict.fromkeys(METRIC_FIELDS, "")
@@ -338,8 +488,11 @@ class Trainer:
         return row
 
     def _postfix(self, fps: float) -> str:
-        aoi = float(np.mean(self.recent_aoi)) if self.recent_aoi else math.nan
-        return f"{fps:,.0f} frames/s, avg AoI {aoi:.3f}, eps {self.epsilon():.3f}, loss {self._last_stats['loss']:.3g}"
+        recent = [a for run in self.runs for a in run.recent_aoi]
+        aoi = float(np.mean(recent)) if recent else math.nan
+        losses = [run.last_stats["loss"] for run in self.runs]
+        seeds = f", {len(self.runs)} seeds" if len(self.runs) > 1 else ""
+        return f"{fps:,.0f} frames/s{seeds}, avg AoI {aoi:.3f}, eps {self.epsilon():.3f}, loss {float(np.mean(losses)):.3g}"
 
     def _bar(self):
         from tqdm.auto import tqdm
@@ -356,7 +509,8 @@ class Trainer:
         """First Ctrl-C asks to stop after the running batch; the second interrupts at once.
 
         A process started with SIGINT ignored (``nohup``, a background job of a script) keeps
-        ignoring it, as Python itself does."""
+        ignoring it, as Python itself does. The notice goes to stderr, so that stdout keeps
+        only what the command prints (``--json``)."""
         if threading.current_thread() is not threading.main_thread():
             return lambda: None
         if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
@@ -367,21 +521,32 @@ class Trainer:
                 raise KeyboardInterrupt
             stop["requested"] = True
             print(
-                "\nstopping after this batch of episodes (Ctrl-C again to stop at once)", flush=True
+                "\nstopping after this batch of episodes (Ctrl-C again to stop at once)",
+                file=sys.stderr,
+                flush=True,
             )
 
         previous = signal.signal(signal.SIGINT, handler)
         return lambda: signal.signal(signal.SIGINT, previous)
 
     # ------------------------------------------------------------------ files
-    def _write_config(self, out_dir: Path) -> None:
+    def _prepare_folder(self, run: _SeedRun) -> None:
+        """Write config.json, drop metric rows past the checkpoint, clear stale temp files."""
+        out_dir = run.out_dir
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for stale in out_dir.glob(".*.tmp"):  # left by a process killed while writing
+            stale.unlink(missing_ok=True)
+        self._write_config(out_dir, run.config)
+        self._truncate_metrics(out_dir / "metrics.csv")
+
+    def _write_config(self, out_dir: Path, config: TrainConfig) -> None:
         write_json_atomic(
             out_dir / "config.json",
             {
                 "format": "aoi-opt/rl-run",
                 "version": 1,
-                "scheme": self.config.scheme,
-                "train_config": self.config.to_dict(),
+                "scheme": config.scheme,
+                "train_config": config.to_dict(),
                 "dqn_config": self.dqn.to_dict(),
                 "instance_digest": self.instance.digest,
                 "instance_seed": self.instance.seed,
@@ -399,87 +564,208 @@ class Trainer:
             writer.writerow(row)
 
     def _truncate_metrics(self, path: Path) -> None:
-        """Drop rows beyond the current episode count (left by a run that outlived its checkpoint)."""
+        """Drop rows beyond the current episode count (left by a run that outlived its
+        checkpoint), rewriting the file atomically."""
         if not path.exists():
             return
         with path.open(newline="") as fh:
-            rows = [r for r in csv.DictReader(fh) if int(r["episodes"]) <= self.episodes_done]
-        with path.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
-            writer.writeheader()
-            writer.writerows(rows)
+            rows = [r for r in csv.DictReader(fh) if _row_episodes(r) <= self.episodes_done]
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=METRIC_FIELDS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+        atomic_write_bytes(path, text.getvalue().encode())
 
     # ------------------------------------------------------------------ checkpoints
-    def state_dict(self, include_replay: bool = True, exact: bool = True) -> dict:
-        """Everything needed to continue: configs, instance, networks, optimiser, replay, RNGs."""
+    def state_dict(self, include_replay: bool = True, exact: bool = True, index: int = 0) -> dict:
+        """Everything needed to continue seed number ``index`` (the state of that run alone):
+        configs, instance, networks, optimiser, replay, RNGs."""
+        run = self.runs[index]
+        single = len(self.runs) == 1
+        block = self.learner.seed_block(index)
         return {
-            "scheme": self.config.scheme,
-            "train_config": self.config.to_dict(),
+            "scheme": run.config.scheme,
+            "train_config": run.config.to_dict(),
             "dqn_config": self.dqn.to_dict(),
             "instance": self.instance.to_dict(),
-            "learner": self.learner.state_dict(),
-            "replay": self.replay.state_dict() if include_replay else None,
+            "learner": self.learner.state_dict(None if single else index),
+            "replay": (
+                self.replay.state_dict(None if single else block) if include_replay else None
+            ),
             "rng": {
-                "numpy": self.rng.bit_generator.state,
+                "numpy": run.rng.bit_generator.state,
                 "torch": torch.get_rng_state(),
-                "torch_init": self.init_generator.get_state(),
+                "torch_init": run.init_generator.get_state(),
             },
             "progress": {
                 "episodes_done": self.episodes_done,
                 "frames": self.frames,
                 "update_credit": self.update_credit,
-                "reward_mean": self.reward_mean,
-                "best_objective": self.best_objective,
-                "best_episodes": self.best_episodes,
-                "recent_aoi": list(self.recent_aoi),
-                "last_stats": dict(self._last_stats),
+                "reward_mean": None
+                if self.reward_mean is None
+                else self.reward_mean[block].clone(),
+                "best_objective": run.best_objective,
+                "best_episodes": run.best_episodes,
+                "recent_aoi": list(run.recent_aoi),
+                "last_stats": dict(run.last_stats),
             },
             "exact": exact,
         }
 
+    def save_seed(
+        self,
+        index: int,
+        path: str | Path | None = None,
+        include_replay: bool = True,
+        exact: bool = True,
+    ) -> None:
+        """Write seed number ``index``'s state atomically. Without ``path``: its folder's
+        ``checkpoint.pt``, the one there before kept as ``checkpoint-prev.pt``."""
+        payload = self.state_dict(include_replay=include_replay, exact=exact, index=index)
+        if path is None:
+            path = self.runs[index].out_dir / CHECKPOINT_NAME
+            if path.exists():
+                os.replace(path, path.with_name(PREVIOUS_NAME))
+        save_checkpoint(path, payload)
+
     def save(self, path: str | Path, include_replay: bool = True, exact: bool = True) -> None:
-        """Write a checkpoint atomically (see :mod:`rl.checkpoint`)."""
-        save_checkpoint(path, self.state_dict(include_replay=include_replay, exact=exact))
+        """Write the (single) seed's checkpoint to ``path`` atomically (see :mod:`rl.checkpoint`)."""
+        self.save_seed(0, path, include_replay=include_replay, exact=exact)
 
     @classmethod
     def resume(cls, path: str | Path, **overrides) -> Trainer:
-        """A trainer continuing the checkpoint at ``path``.
+        """A trainer continuing a checkpoint, a run folder, or a folder of seeds.
 
-        ``overrides`` replace :class:`TrainConfig` fields (for example ``episodes`` to train
-        longer, which stretches the epsilon schedule, or ``out_dir``); the scheme, seed and
-        learner settings stay those of the checkpoint.
+        ``path`` is a checkpoint file; or a run folder, whose newest readable generation
+        (``checkpoint.pt``, else ``checkpoint-prev.pt``) is taken; or the folder of several
+        seeds trained together (``seed-<s>`` subfolders), which resume together from the
+        newest generation that every seed holds. ``overrides`` replace :class:`TrainConfig`
+        fields (for example ``episodes`` to train longer, which stretches the epsilon
+        schedule, or ``out_dir``); the scheme, seed and learner settings stay those of the
+        checkpoint.
         """
-        ckpt = load_checkpoint(path)
-        if not ckpt.get("exact", True):
-            warnings.warn(
-                f"{path} was written in the middle of a batch of episodes (second Ctrl-C): "
-                "the resumed run will not equal an uninterrupted one",
-                stacklevel=2,
-            )
-        if ckpt.get("replay") is None:
-            raise CheckpointError(f"{path} holds no replay (a policy file); cannot resume from it")
+        path = Path(path)
+        seed_dirs = sorted(path.glob("seed-*")) if path.is_dir() else []
+        if path.is_dir() and not seed_dirs:
+            return cls._resume_from([_newest_generation(path)], overrides, out_dir=None)
+        if seed_dirs:
+            return cls._resume_from(_common_generation(seed_dirs), overrides, out_dir=path)
+        return cls._resume_from([(path, load_checkpoint(path))], overrides, out_dir=None)
+
+    @classmethod
+    def _resume_from(cls, loaded: list, overrides: dict, out_dir: Path | None) -> Trainer:
+        for path, ckpt in loaded:
+            if not ckpt.get("exact", True):
+                warnings.warn(
+                    f"{path} was written in the middle of a batch of episodes (second Ctrl-C): "
+                    "the resumed run will not equal an uninterrupted one",
+                    stacklevel=3,
+                )
+            if ckpt.get("replay") is None:
+                raise CheckpointError(
+                    f"{path} holds no replay (a policy file); cannot resume from it"
+                )
         fixed = {"scheme", "seed", "envs", "max_joint_actions"} & set(overrides)
         if fixed:
             raise CheckpointError(f"cannot change {', '.join(sorted(fixed))} when resuming")
-        config = TrainConfig.from_dict({**ckpt["train_config"], **overrides})
-        trainer = cls(
-            instance_from_dict(ckpt["instance"]), config, DQNConfig.from_dict(ckpt["dqn_config"])
-        )
-        trainer.learner.load_state_dict(ckpt["learner"])
-        trainer.replay.load_state_dict(ckpt["replay"])
-        trainer.rng.bit_generator.state = ckpt["rng"]["numpy"]
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        trainer.init_generator.set_state(ckpt["rng"]["torch_init"])
-        p = ckpt["progress"]
-        trainer.episodes_done = int(p["episodes_done"])
-        trainer.frames = int(p["frames"])
-        trainer.update_credit = float(p["update_credit"])
-        trainer.reward_mean = p["reward_mean"]
-        trainer.best_objective = p.get("best_objective")
-        trainer.best_episodes = int(p.get("best_episodes", 0))
-        trainer.recent_aoi.extend(p["recent_aoi"])
-        trainer._last_stats = dict(p["last_stats"])
+        first_path, first = loaded[0]
+        done = int(first["progress"]["episodes_done"])
+        if "episodes" in overrides and overrides["episodes"] < done:
+            raise CheckpointError(
+                f"--episodes {overrides['episodes']} is below the {done} episodes {first_path} "
+                "has already done; give at least that many"
+            )
+        for path, ckpt in loaded[1:]:
+            for key in ("scheme", "dqn_config"):
+                if ckpt[key] != first[key]:
+                    raise CheckpointError(f"{path}: field {key!r} differs from {first_path}")
+            if ckpt["instance"] != first["instance"]:
+                raise CheckpointError(f"{path}: trained on another instance than {first_path}")
+        seeds = [int(ckpt["train_config"]["seed"]) for _, ckpt in loaded]
+        base = {**first["train_config"], **overrides}
+        if out_dir is not None:
+            base["out_dir"] = str(overrides.get("out_dir", out_dir))
+        try:
+            config = TrainConfig.from_dict(base)
+            trainer = cls(
+                instance_from_dict(first["instance"]),
+                config,
+                DQNConfig.from_dict(first["dqn_config"]),
+                seeds=seeds if len(seeds) > 1 else None,
+            )
+            single = len(seeds) == 1
+            for i, (_, ckpt) in enumerate(loaded):
+                trainer._load_seed(i, ckpt, single)
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
+            raise CheckpointError(f"{first_path}: a part is missing or malformed: {exc}") from None
         return trainer
+
+    def _load_seed(self, index: int, ckpt: dict, single: bool) -> None:
+        run = self.runs[index]
+        block = self.learner.seed_block(index)
+        self.learner.load_state_dict(ckpt["learner"], None if single else index)
+        self.replay.load_state_dict(ckpt["replay"], None if single else block)
+        run.rng.bit_generator.state = ckpt["rng"]["numpy"]
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        run.init_generator.set_state(ckpt["rng"]["torch_init"])
+        p = ckpt["progress"]
+        self.episodes_done = int(p["episodes_done"])
+        self.frames = int(p["frames"])
+        self.update_credit = float(p["update_credit"])
+        if p["reward_mean"] is not None:
+            if self.reward_mean is None:
+                self.reward_mean = torch.zeros(self.learner.groups)
+            self.reward_mean[block] = p["reward_mean"]
+        run.best_objective = p.get("best_objective")
+        run.best_episodes = int(p.get("best_episodes", 0))
+        run.recent_aoi.extend(p["recent_aoi"])
+        run.last_stats = dict(p["last_stats"])
+
+
+def _row_episodes(row: dict) -> int:
+    try:
+        return int(row["episodes"])
+    except (KeyError, TypeError, ValueError):
+        return -1  # a torn or foreign line: dropped
+
+
+def _generations(folder: Path) -> list[tuple[Path, dict]]:
+    """The readable checkpoints of a run folder, newest generation first."""
+    found, errors = [], []
+    for name in (CHECKPOINT_NAME, PREVIOUS_NAME):
+        path = folder / name
+        if not path.exists():
+            continue
+        try:
+            found.append((path, load_checkpoint(path)))
+        except CheckpointError as exc:
+            errors.append(str(exc))
+    if not found:
+        why = "; ".join(errors) if errors else f"no {CHECKPOINT_NAME} or {PREVIOUS_NAME}"
+        raise CheckpointError(f"{folder}: nothing to resume from ({why})")
+    if errors:
+        warnings.warn(f"skipping unreadable checkpoint: {errors[0]}", stacklevel=4)
+    return found
+
+
+def _newest_generation(folder: Path) -> tuple[Path, dict]:
+    return max(_generations(folder), key=lambda pc: int(pc[1]["progress"]["episodes_done"]))
+
+
+def _common_generation(seed_dirs: list[Path]) -> list[tuple[Path, dict]]:
+    """For every seed folder, its checkpoint at the newest episode count that all of them hold
+    (a crash between two seeds' writes leaves them one generation apart)."""
+    per_seed = [
+        {int(c["progress"]["episodes_done"]): (p, c) for p, c in _generations(d)} for d in seed_dirs
+    ]
+    common = set.intersection(*(set(g) for g in per_seed))
+    if not common:
+        raise CheckpointError(
+            f"the seeds under {seed_dirs[0].parent} hold no common generation: "
+            + ", ".join(f"{d.name}: {sorted(g)}" for d, g in zip(seed_dirs, per_seed, strict=True))
+        )
+    newest = max(common)
+    return [g[newest] for g in per_seed]
 
 
 def _crossed(before: int, after: int, every: int) -> bool:

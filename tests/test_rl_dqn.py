@@ -94,7 +94,7 @@ def _batch(g, n, in_dim, k, c, seed):
     gen = torch.Generator().manual_seed(seed)
     legal = torch.rand(g, n, k, 5, generator=gen) < 0.5
     legal[..., 4] = True
-    return Batch(
+    return Batch.of(
         obs=torch.randn(g, n, in_dim, generator=gen),
         action=torch.randint(0, (5 * c) ** k, (g, n), generator=gen),
         reward=torch.randn(g, n, generator=gen),
@@ -130,12 +130,12 @@ def test_update_minimises_the_td_loss_of_the_formula(double, loss):
         per = err**2 if loss == "mse" else torch.nn.functional.huber_loss(q, y, reduction="none")
         expected = per.mean(1).sum() / g
     stats = learner.update(batch, lambda raw: raw, offset)
-    assert stats["loss"] == pytest.approx(float(expected), rel=1e-5)
+    assert stats.loss[0] == pytest.approx(float(expected), rel=1e-5)
     assert learner.updates == 1
     # Repeated steps on the same batch drive the loss down (the target network is frozen).
     for _ in range(200):
-        last = learner.update(batch, lambda raw: raw, offset)["loss"]
-    assert last < 0.5 * stats["loss"]
+        last = learner.update(batch, lambda raw: raw, offset).loss[0]
+    assert last < 0.5 * stats.loss[0]
 
 
 def test_hard_and_soft_target_updates():

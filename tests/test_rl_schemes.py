@@ -214,13 +214,13 @@ def test_co_marl_network_inputs_are_the_encoding_of_its_observations(inst3):
     scheme = make_scheme("co-marl", inst3)
     learner = _learner(scheme)
     seen = {}
-    original = learner.q_values_group
+    original = learner.q_values_groups
 
-    def spy(g, x):
-        seen[g] = x.clone()
-        return original(g, x)
+    def spy(groups, x):  # one seed: groups u::U is UAV u's network alone
+        seen[groups.start] = x[0].clone()
+        return original(groups, x)
 
-    learner.q_values_group = spy
+    learner.q_values_groups = spy
     state = sim.reset(32)
     scheme.reset(32)
     for eps in (0.0, 0.5):

@@ -149,7 +149,7 @@ def test_run_folder_holds_config_metrics_and_policy(inst, tmp_path):
     best = load_checkpoint(out / "best.pt")
     best_eval = min(float(r["eval_objective"]) for r in evals)
     assert best["progress"]["best_objective"] == pytest.approx(best_eval)
-    assert tr.best_objective == pytest.approx(best_eval)
+    assert tr.runs[0].best_objective == pytest.approx(best_eval)
     with pytest.raises(CheckpointError):
         Trainer.resume(out / "policy.pt")
     assert result.frames_per_s > 0 and np.isfinite(float(rows[-1]["loss"]))
