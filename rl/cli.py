@@ -91,6 +91,15 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         help=f"{docs['seed']} (default: {d.seed})",
     )
     g.add_argument(
+        "--train-seeds",
+        type=_seed_list,
+        default=None,
+        metavar="S,S,...",
+        help="train these seeds together in one process, as one stack of networks, each "
+        "with its own replay, streams, metrics and checkpoints under OUT/seed-S "
+        "(replaces --train-seed)",
+    )
+    g.add_argument(
         "--eval-every",
         type=nonnegative_int,
         default=d.eval_every,
@@ -189,6 +198,17 @@ def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:
             )
 
 
+def _seed_list(text: str) -> tuple[int, ...]:
+    """argparse type: distinct non-negative integers separated by commas (``0,1,2``)."""
+    try:
+        seeds = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a list of integers like 0,1,2") from None
+    if min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"{text!r}: need distinct integers >= 0")
+    return seeds
+
+
 def _fraction_float(text: str) -> float:
     """argparse type: a float, also written as a fraction (``1/64``)."""
     try:
@@ -210,87 +230,126 @@ def _dqn_from_args(
 
 def run_train(args: argparse.Namespace) -> int:
     """Run ``aoi-opt train``; 0 when the budget is done, 130 when stopped by Ctrl-C."""
-    from .trainer import Trainer
 
     progress = args.progress if args.progress is not None else sys.stderr.isatty()
-    if args.resume:
-        if args.out is None:
-            raise AoiOptError("--resume needs --out DIR (the folder holding checkpoint.pt)")
-        path = Path(args.out) / "checkpoint.pt"
-        given = [
-            flag
-            for flag, used in (
-                ("--scenario", args.scenario is not None),
-                ("--instance", args.instance is not None),
-                ("--seed", args.seed is not None),
-                ("scenario field flags", bool(args.scenario_overrides)),
-            )
-            if used
-        ]
-        if given:
-            raise AoiOptError(f"--resume keeps the checkpoint's instance; drop {', '.join(given)}")
-        _, dqn_changes = _dqn_from_args(args)
-        if dqn_changes:
-            raise AoiOptError(
-                f"--resume keeps the checkpoint's learner settings; drop --{next(iter(dqn_changes)).replace('_', '-')}"
-            )
-        overrides = {"out_dir": str(args.out), "threads": args.threads}
-        if args.episodes is not None:
-            overrides["episodes"] = args.episodes
-        trainer = Trainer.resume(path, **overrides)
-        if args.scheme is not None and args.scheme != trainer.config.scheme:
-            raise AoiOptError(
-                f"--scheme {args.scheme} differs from the checkpoint's {trainer.config.scheme}"
-            )
-    else:
-        if args.scheme is None:
-            raise AoiOptError("--scheme is required (one of: " + ", ".join(SCHEMES) + ")")
-        instance = instance_from_args(args)
-        out = args.out or f"runs/{args.scheme}-u{instance.scenario.uavs}-seed{args.train_seed}"
-        if (Path(out) / "checkpoint.pt").exists():
-            raise AoiOptError(
-                f"{out} already holds a checkpoint: add --resume, or pick another --out"
-            )
-        dqn, _ = _dqn_from_args(args)
-        config = TrainConfig(
-            scheme=args.scheme,
-            episodes=args.episodes if args.episodes is not None else TrainConfig().episodes,
-            envs=args.envs,
-            seed=args.train_seed,
-            eval_every=args.eval_every,
-            eval_episodes=args.eval_episodes,
-            eval_seed=args.eval_seed,
-            checkpoint_every=args.checkpoint_every,
-            out_dir=out,
-            threads=args.threads,
-            max_joint_actions=args.max_joint_actions,
-        )
-        trainer = Trainer(instance, config, dqn)
-    result = trainer.train(progress=progress)
+    trainer = _resumed_trainer(args) if args.resume else _new_trainer(args)
+    try:
+        result = trainer.train(progress=progress)
+    except KeyboardInterrupt:  # a Ctrl-C after the training loop (final save, evaluation)
+        print("interrupted", file=sys.stderr)
+        return 130
     out_dir = trainer.config.out_dir
+    several = len(trainer.seeds) > 1
+    runs = [
+        {
+            "seed": run.seed,
+            "out_dir": cfg_run.config.out_dir,
+            "checkpoint": str(Path(cfg_run.config.out_dir) / "checkpoint.pt"),
+            "final_eval": run.final_eval.to_dict() if run.final_eval is not None else None,
+        }
+        for run, cfg_run in zip(result.runs, trainer.runs, strict=True)
+    ]
     summary = {
         "scheme": trainer.config.scheme,
+        "seeds": list(trainer.seeds),
         "episodes_done": result.episodes_done,
         "episodes": trainer.config.episodes,
         "frames_per_s": result.frames_per_s,
         "interrupted": result.interrupted,
         "out_dir": out_dir,
-        "checkpoint": str(Path(out_dir) / "checkpoint.pt"),
-        "final_eval": result.final_eval.to_dict() if result.final_eval is not None else None,
+        "checkpoint": runs[0]["checkpoint"],
+        "final_eval": runs[0]["final_eval"],
+        "runs": runs,
     }
     if args.json:
         print_json(summary)
     else:
         state = "stopped at" if result.interrupted else "done:"
+        seeds = f" x {len(trainer.seeds)} seeds" if several else ""
         print(
-            f"{trainer.config.scheme}: {state} {result.episodes_done}/{trainer.config.episodes} episodes, {result.frames_per_s:,.0f} frames/s; checkpoint {summary['checkpoint']}"
+            f"{trainer.config.scheme}: {state} {result.episodes_done}/{trainer.config.episodes} episodes{seeds}, {result.frames_per_s:,.0f} frames/s"
         )
-        if result.final_eval is not None:
-            s = result.final_eval
-            print(
-                f"greedy: P1 objective {s.objective:.6g} ± {s.objective_ci:.3g}, average AoI {s.average_aoi:.6g}, power term {s.power_term:.6g} ({s.episodes} episodes)"
-            )
+        for run in runs:
+            label = f"seed {run['seed']}: " if several else ""
+            print(f"{label}checkpoint {run['checkpoint']}")
+            s = run["final_eval"]
+            if s is not None:
+                print(
+                    f"{label}greedy: P1 objective {s['objective']:.9g} ± {s['objective_ci95']:.3g}, average AoI {s['average_aoi']:.9g}, power term {s['power_term']:.9g} ({s['episodes']} episodes)"
+                )
     return 130 if result.interrupted else 0
+
+
+def _resumed_trainer(args: argparse.Namespace):
+    """The trainer continuing ``--out`` (one run, or the seeds of one batch)."""
+    from .trainer import Trainer
+
+    if args.out is None:
+        raise AoiOptError("--resume needs --out DIR (the folder holding checkpoint.pt)")
+    given = [
+        flag
+        for flag, used in (
+            ("--scenario", args.scenario is not None),
+            ("--instance", args.instance is not None),
+            ("--seed", args.seed is not None),
+            ("--train-seeds", args.train_seeds is not None),
+            ("scenario field flags", bool(args.scenario_overrides)),
+        )
+        if used
+    ]
+    if given:
+        raise AoiOptError(
+            f"--resume keeps the checkpoint's instance and seeds; drop {', '.join(given)}"
+        )
+    _, dqn_changes = _dqn_from_args(args)
+    if dqn_changes:
+        raise AoiOptError(
+            f"--resume keeps the checkpoint's learner settings; drop --{next(iter(dqn_changes)).replace('_', '-')}"
+        )
+    if not Path(args.out).is_dir():
+        raise AoiOptError(f"--out {args.out}: no such run folder to resume")
+    overrides = {"threads": args.threads}
+    if args.episodes is not None:
+        overrides["episodes"] = args.episodes
+    trainer = Trainer.resume(Path(args.out), **overrides)
+    if args.scheme is not None and args.scheme != trainer.config.scheme:
+        raise AoiOptError(
+            f"--scheme {args.scheme} differs from the checkpoint's {trainer.config.scheme}"
+        )
+    return trainer
+
+
+def _new_trainer(args: argparse.Namespace):
+    """A fresh trainer from the command line's scheme, instance, seeds and settings."""
+    from .trainer import Trainer, seed_folder
+
+    if args.scheme is None:
+        raise AoiOptError("--scheme is required (one of: " + ", ".join(SCHEMES) + ")")
+    instance = instance_from_args(args)
+    seeds = args.train_seeds or (args.train_seed,)
+    label = f"seed{seeds[0]}" if len(seeds) == 1 else "seeds" + "-".join(map(str, seeds))
+    out = args.out or f"runs/{args.scheme}-u{instance.scenario.uavs}-{label}"
+    folders = [Path(out)] if len(seeds) == 1 else [seed_folder(out, x) for x in seeds]
+    for folder in folders:
+        if (folder / "checkpoint.pt").exists():
+            raise AoiOptError(
+                f"{folder} already holds a checkpoint: add --resume, or pick another --out"
+            )
+    dqn, _ = _dqn_from_args(args)
+    config = TrainConfig(
+        scheme=args.scheme,
+        episodes=args.episodes if args.episodes is not None else TrainConfig().episodes,
+        envs=args.envs,
+        seed=seeds[0],
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        checkpoint_every=args.checkpoint_every,
+        out_dir=out,
+        threads=args.threads,
+        max_joint_actions=args.max_joint_actions,
+    )
+    return Trainer(instance, config, dqn, seeds=seeds if len(seeds) > 1 else None)
 
 
 # ---------------------------------------------------------------------- evaluate

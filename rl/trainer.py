@@ -160,6 +160,7 @@ class _SeedRun:
         self.best_episodes = 0
         self.recent_aoi: deque[float] = deque(maxlen=max(100, envs))
         self.last_stats = {"loss": math.nan, "q": math.nan}
+        self.saved_episodes: int | None = None  # episode count of the newest checkpoint.pt
 
     @property
     def out_dir(self) -> Path | None:
@@ -623,9 +624,15 @@ class Trainer:
         ``checkpoint.pt``, the one there before kept as ``checkpoint-prev.pt``."""
         payload = self.state_dict(include_replay=include_replay, exact=exact, index=index)
         if path is None:
-            path = self.runs[index].out_dir / CHECKPOINT_NAME
-            if path.exists():
+            run = self.runs[index]
+            path = run.out_dir / CHECKPOINT_NAME
+            # A new generation pushes the newest to -prev; a rewrite at the same episode count
+            # (a stop right after a periodic checkpoint) keeps the older generation there.
+            if path.exists() and run.saved_episodes != self.episodes_done:
                 os.replace(path, path.with_name(PREVIOUS_NAME))
+            save_checkpoint(path, payload)
+            run.saved_episodes = self.episodes_done
+            return
         save_checkpoint(path, payload)
 
     def save(self, path: str | Path, include_replay: bool = True, exact: bool = True) -> None:

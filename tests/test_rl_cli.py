@@ -121,3 +121,33 @@ def test_train_and_evaluate_through_the_aoi_opt_command(tmp_path, capsys):
     assert main(["train", "--scheme", "d-marl", "--episodes", "-3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("aoi-opt: error:") and "episodes" in err[0]
+
+
+def test_train_seeds_in_one_process_and_resume_the_batch(tmp_path, capsys):
+    out = tmp_path / "batch"
+    args = [*TRAIN_ARGS, "--out", str(out), "--train-seeds", "4,7", "--json"]
+    assert _run(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["seeds"] == [4, 7] and [r["seed"] for r in summary["runs"]] == [4, 7]
+    for run in summary["runs"]:
+        assert run["final_eval"]["illegal_moves"] == 0
+        cfg = json.loads((out / f"seed-{run['seed']}" / "config.json").read_text())
+        assert cfg["train_config"]["seed"] == run["seed"]
+    # The same seeds once more into that folder must say --resume; --resume takes the folder.
+    with pytest.raises(AoiOptError, match="--resume"):
+        _run(args)
+    resume = ["train", "--resume", "--out", str(out), "--episodes", "24", "--no-progress"]
+    assert _run([*resume, "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["episodes_done"] == 24 and again["seeds"] == [4, 7]
+    # A budget below what is done is refused rather than reported as done.
+    with pytest.raises(AoiOptError, match="below the 24 episodes"):
+        _run(["train", "--resume", "--out", str(out), "--episodes", "8", "--no-progress"])
+
+
+@pytest.mark.parametrize("seeds", ["1,1", "a,b", "-1,2"])
+def test_bad_seed_lists_are_refused_by_the_parser(seeds, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _parser().parse_args([*TRAIN_ARGS, "--train-seeds", seeds])
+    assert exc.value.code == 2
+    assert "--train-seeds" in capsys.readouterr().err

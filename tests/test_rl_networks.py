@@ -73,3 +73,33 @@ def test_bad_widths_are_refused():
         StackedMLP(0, 3, (4,), 2)
     with pytest.raises(ValueError):
         StackedMLP(1, 3, (0,), 2)
+
+
+@pytest.mark.parametrize("groups", [1, 4])
+def test_hand_written_backward_equals_autograd(groups):
+    gen = torch.Generator().manual_seed(3)
+    net = StackedMLP(groups, 9, (16, 32, 8), 6, generator=gen)
+    x = torch.randn(groups, 13, 9, generator=gen)
+    d_out = torch.randn(groups, 13, 6, generator=gen)
+    (net(x) * d_out).sum().backward()  # autograd: gradient d_out at the outputs
+    expected = [p.grad.clone() for p in net.parameters()]
+    net.zero_grad(set_to_none=True)
+    acts = net.forward_saving(x)
+    torch.testing.assert_close(acts[-1], net(x).detach(), rtol=0, atol=0)
+    net.backward_into_grads(acts, d_out)
+    for p, e in zip(net.parameters(), expected, strict=True):
+        torch.testing.assert_close(p.grad, e, rtol=1e-6, atol=1e-7)
+
+
+def test_stack_and_block_share_and_split_groups():
+    a = StackedMLP(2, 5, (8,), 3, generator=torch.Generator().manual_seed(0))
+    b = StackedMLP(3, 5, (8,), 3, generator=torch.Generator().manual_seed(1))
+    both = StackedMLP.stack([a, b])
+    x = torch.randn(5, 4, 5)
+    torch.testing.assert_close(both(x), torch.cat([a(x[:2]), b(x[2:])]), rtol=0, atol=0)
+    view = both.block(slice(2, 5))
+    assert view.groups == 3 and torch.equal(view(x[2:]), b(x[2:]))
+    with torch.no_grad():
+        both.weight0.add_(1.0)  # the view follows the stack's weights
+    assert torch.equal(view.weight0, both.weight0[2:])
+    torch.testing.assert_close(both.forward_groups(slice(1, None, 2), x[1::2]), both(x)[1::2])
