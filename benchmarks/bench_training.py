@@ -1,92 +1,276 @@
-"""Benchmark: training frames per second of each MARL scheme at paper scale, batched vs reference.
+"""Benchmark: training speed against the machine's own matrix-product limit, in one run.
 
-Run: ``python benchmarks/bench_training.py`` (``--quick`` for a smoke run, ``--threads N``).
+Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick]``.
 
-Paper scale: U = 10 UAVs, D = 300 devices, 31.25 Mbps full duplex (the ``paper`` preset),
-T = 60 frames. For each of Co-MARL, PCo-MARL and D-MARL it measures, with learning on:
+It prints three tables, each from measurements of this run only:
 
-* batched: :class:`rl.trainer.Trainer` with the default settings (B = 64 parallel episodes,
-  stacked networks, ``updates_per_frame`` gradient steps of 128 transitions per learner);
-* reference: :class:`rl.reference_trainer.ReferenceTrainer`, the same networks and targets
-  trained the way the authors' code does: one environment, the U networks called one after
-  another, one gradient step per agent per frame;
+(a) **Against the matmul limit.** Co-, PCo- and D-MARL at U = 3 and U = 10 on the paper
+    scenario (instance seed 0), with the default settings (:class:`rl.config.DQNConfig`) and
+    with 1/16 gradient step per frame and Double DQN (the settings that beat the paper at
+    U = 10), learning on: training frames/s, and the model's achieved GFLOP/s beside the
+    limit of its own matrix products. FLOPs are counted by
+    :class:`torch.utils.flop_counter.FlopCounterMode` over one whole batch of episodes of the
+    trainer (acting and learning): matrix products only, two per multiply-add; elementwise
+    work (ReLU, Adam, masking, the simulator) counts nothing but costs time. The limit is the
+    same list of matrix products, same shapes, same strides, same order, recorded from that
+    batch and replayed back to back on preallocated operands: the rate this CPU reaches on
+    exactly the products the model needs. "% of limit" = achieved / limit.
+(b) **Same work as the authors' trainer.** Their setting (10 x 10 grid, 40 devices, 10
+    clusters, U = 2, T = 100, A_max = 100) and settings (PCo-MARL, networks 256-256, batch 32,
+    one gradient step per UAV network per frame, soft target updates at tau = 1e-3): this
+    trainer against :mod:`reference_trainer` (one episode at a time, the networks called agent
+    by agent, one optimiser each), frames/s of both. Same frames, same gradient steps of the
+    same networks on the same batch size; what differs is how: B = 64 episodes played in
+    parallel and every network in one stack.
+(c) **Seeds in one process.** S = 3 seeds trained as one stack of 3 U networks against the
+    same three seeds trained one after another (each alone for the same time budget), at the
+    default settings, U = 10: frames/s of all seeds together, and the batch's % of its limit.
 
-and prints frames/s of both, their ratio, and the wall time the paper's full budget (100 000
-episodes of 60 frames) would take at the batched rate. A frame is one frame of one episode
-(all U UAVs act once). Timing starts after the replay holds ``learning_starts`` frames.
+Timing starts after the replay holds ``learning_starts`` frames; each rate is the best of
+the repeats. Run it on a quiet machine: two heavy processes halve each other's speed.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils.flop_counter import FlopCounterMode
 
 from aoi_opt import Scenario, make_instance
 from rl.config import DQNConfig, TrainConfig
-from rl.reference_trainer import ReferenceTrainer
 from rl.trainer import Trainer
 
 SCHEMES = ("co-marl", "pco-marl", "d-marl")
-PAPER_FRAMES = 100_000 * 60
+_MATMULS = {
+    torch.ops.aten.bmm.default,
+    torch.ops.aten.baddbmm.default,
+    torch.ops.aten.addmm.default,
+    torch.ops.aten.mm.default,
+}
 
 
-def batched_rate(
-    instance, scheme: str, dqn: DQNConfig, envs: int, budget_s: float
-) -> tuple[float, int]:
-    """Frames/s of the batched trainer (after one warm-up batch that starts learning)."""
-    tr = Trainer(instance, TrainConfig(scheme=scheme, episodes=100_000, envs=envs), dqn)
-    while len(tr.replay) < dqn.learning_starts:
-        tr.play_batch(envs)
-    tr.play_batch(envs)  # learning on from here
-    frames0, updates0, start = tr.frames, tr.learner.updates, time.perf_counter()
-    while time.perf_counter() - start < budget_s:
-        tr.play_batch(envs)
-    elapsed = time.perf_counter() - start
-    return (tr.frames - frames0) / elapsed, tr.learner.updates - updates0
+class _MatmulRecorder(TorchDispatchMode):
+    """Records every matrix product run under it: the op and each tensor's shape and strides."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls: list[tuple] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in _MATMULS:
+            layout = tuple(
+                (tuple(a.shape), tuple(a.stride())) if isinstance(a, torch.Tensor) else a
+                for a in args
+            )
+            self.calls.append((func, layout))
+        return func(*args, **(kwargs or {}))
 
 
-def reference_rate(instance, scheme: str, dqn: DQNConfig, frames: int) -> float:
-    """Frames/s of the agent-by-agent reference (after filling one minibatch per agent)."""
-    ref = ReferenceTrainer(instance, scheme, dqn.replace(learning_starts=dqn.batch_size), seed=0)
+def _operand(shape, stride) -> torch.Tensor:
+    return torch.empty_strided(shape, stride).uniform_(-1, 1)
+
+
+def matmul_limit_seconds(calls: list[tuple], repeats: int = 5) -> float:
+    """Best time of replaying ``calls`` back to back on preallocated operands."""
+    cache: dict[tuple, torch.Tensor] = {}
+
+    def operand(spec):
+        if spec not in cache:
+            cache[spec] = _operand(*spec)
+        return cache[spec]
+
+    prepared = [
+        (
+            func,
+            [
+                operand(a)
+                if isinstance(a, tuple) and len(a) == 2 and isinstance(a[0], tuple)
+                else a
+                for a in layout
+            ],
+        )
+        for func, layout in calls
+    ]
+
+    def replay():
+        for func, args in prepared:
+            func(*args)
+
+    replay()  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        replay()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _warm(trainer: Trainer) -> None:
+    """Play until learning has started, then one batch more."""
+    envs = trainer.config.envs
+    while len(trainer.replay) < trainer.dqn.learning_starts:
+        trainer.play_batch(envs)
+    trainer.play_batch(envs)
+
+
+def training_rate(trainer: Trainer, budget_s: float, repeats: int = 2) -> float:
+    """Training frames/s (all seeds together), best of ``repeats`` spells of ``budget_s``."""
+    envs = trainer.config.envs
+    seeds = len(trainer.seeds)
+    best = 0.0
+    for _ in range(repeats):
+        frames0, start = trainer.frames, time.perf_counter()
+        while time.perf_counter() - start < budget_s:
+            trainer.play_batch(envs)
+        best = max(best, seeds * (trainer.frames - frames0) / (time.perf_counter() - start))
+    return best
+
+
+def flops_and_limit(trainer: Trainer) -> tuple[float, float]:
+    """FLOPs of one batch of episodes (all seeds) and the limit time of its matrix products."""
+    counter = FlopCounterMode(display=False)
+    recorder = _MatmulRecorder()
+    with counter, recorder:
+        trainer.play_batch(trainer.config.envs)
+    return float(counter.get_total_flops()), matmul_limit_seconds(recorder.calls)
+
+
+def measure(make: Callable[[], Trainer], budget_s: float) -> dict:
+    """Frames/s, achieved GFLOP/s, limit GFLOP/s and their ratio for one trainer setting."""
+    trainer = make()
+    _warm(trainer)
+    flops, limit_s = flops_and_limit(trainer)
+    rate = training_rate(trainer, budget_s)
+    frames_per_batch = len(trainer.seeds) * trainer.config.envs * trainer.sim.horizon
+    achieved = flops * rate / frames_per_batch
+    limit = flops / limit_s
+    return {
+        "frames_per_s": rate,
+        "gflops": achieved / 1e9,
+        "limit_gflops": limit / 1e9,
+        "percent": 100 * achieved / limit,
+    }
+
+
+def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None) -> Trainer:
+    return Trainer(instance, TrainConfig(scheme=scheme, episodes=100_000), dqn, seeds=seeds)
+
+
+def table_limit(budget_s: float, uavs: tuple[int, ...]) -> None:
+    settings = {
+        "defaults": DQNConfig(),
+        "1/16 + Double": DQNConfig(updates_per_frame=1 / 16, double=True),
+    }
+    print("\n(a) Against the matmul limit (paper scenario, instance seed 0, B = 64, batch 128)")
+    head = f"{'scheme':<9} {'U':>3} {'settings':<14} {'frames/s':>9} {'GFLOP/s':>8} {'limit':>8} {'% of limit':>10} {'100k episodes':>13}"
+    print(head)
+    print("-" * len(head))
+    for u in uavs:
+        instance = make_instance(Scenario.preset("paper", uavs=u), seed=0)
+        for scheme in SCHEMES:
+            for name, dqn in settings.items():
+                m = measure(lambda i=instance, s=scheme, d=dqn: paper_trainer(i, s, d), budget_s)
+                minutes = 100_000 * instance.scenario.horizon / m["frames_per_s"] / 60
+                print(
+                    f"{scheme:<9} {u:>3} {name:<14} {m['frames_per_s']:>9,.0f} {m['gflops']:>8.1f} "
+                    f"{m['limit_gflops']:>8.1f} {m['percent']:>9.0f}% {minutes:>9.1f} min",
+                    flush=True,
+                )
+
+
+def authors_setting():
+    """The authors' published setting: 10 x 10, 40 devices, 10 clusters, U = 2, T = 100."""
+    # D_c = 4 devices per cluster (C = 10): R_T = 4 M v_u / L_c in full duplex.
+    scenario = Scenario.preset(
+        "paper",
+        grid_x=10,
+        grid_y=10,
+        devices=40,
+        uavs=2,
+        horizon=100,
+        a_max=100,
+        rate=4 * 5e6 * 25 / 100,
+    )
+    return make_instance(scenario, seed=0)
+
+
+def table_same_work(budget_s: float, reference_frames: int) -> None:
+    from reference_trainer import ReferenceTrainer
+
+    instance = authors_setting()
+    s = instance.scenario
+    dqn = DQNConfig(
+        hidden=(256, 256),
+        batch_size=32,
+        updates_per_frame=1.0,
+        target_update="soft",
+        tau=1e-3,
+        learning_starts=32,
+    )
+    print(
+        f"\n(b) Same work as the authors' trainer: {s.grid_x} x {s.grid_y} grid, D = {s.devices}, "
+        f"C = {s.n_clusters}, U = {s.uavs}, T = {s.horizon}, A_max = {s.a_max}; PCo-MARL, 256-256, "
+        "batch 32, one gradient step per UAV network per frame, soft targets 1e-3"
+    )
+    trainer = Trainer(instance, TrainConfig(scheme="pco-marl", episodes=100_000), dqn)
+    _warm(trainer)
+    fast = training_rate(trainer, budget_s)
+    ref = ReferenceTrainer(instance, "pco-marl", dqn, seed=0, total_frames=100_000 * s.horizon)
     ref.train_frames(dqn.batch_size)
-    return ref.train_frames(frames)
+    slow = max(ref.train_frames(reference_frames) for _ in range(2))
+    head = f"{'this trainer frames/s':>22} {'reference frames/s':>19} {'same-work ratio':>16}"
+    print(head)
+    print("-" * len(head))
+    print(f"{fast:>22,.0f} {slow:>19,.0f} {fast / slow:>16.1f}", flush=True)
+
+
+def table_seeds(budget_s: float, seeds: tuple[int, ...]) -> None:
+    instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
+    dqn = DQNConfig()
+    print(
+        f"\n(c) {len(seeds)} seeds in one process against {len(seeds)} runs one after another "
+        "(defaults, U = 10; frames/s of all seeds together)"
+    )
+    head = f"{'scheme':<9} {'sequential frames/s':>20} {'batched frames/s':>17} {'ratio':>6} {'batched % of limit':>19}"
+    print(head)
+    print("-" * len(head))
+    for scheme in ("co-marl", "pco-marl"):
+        times = []
+        for seed in seeds:  # each seed alone: the same budget of frames/s
+            trainer = paper_trainer(instance, scheme, dqn, seeds=(seed,))
+            _warm(trainer)
+            times.append(1.0 / training_rate(trainer, budget_s))
+        sequential = len(seeds) / sum(times)
+        m = measure(lambda s=scheme: paper_trainer(instance, s, dqn, seeds=seeds), budget_s)
+        print(
+            f"{scheme:<9} {sequential:>20,.0f} {m['frames_per_s']:>17,.0f} "
+            f"{m['frames_per_s'] / sequential:>6.2f} {m['percent']:>18.0f}%",
+            flush=True,
+        )
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short budgets (smoke run)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
-    parser.add_argument("--envs", type=int, default=TrainConfig().envs, help="parallel episodes B")
-    parser.add_argument("--seconds", type=float, default=None, help="timing budget per batched run")
+    parser.add_argument("--seconds", type=float, default=None, help="timing spell per setting")
     parser.add_argument(
-        "--reference-frames", type=int, default=None, help="frames per reference run"
+        "--tables", default="abc", help="which tables to print, e.g. 'a' or 'bc' (default: abc)"
     )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    budget = args.seconds if args.seconds is not None else (3.0 if args.quick else 20.0)
-    ref_frames = args.reference_frames or (120 if args.quick else 600)
-
-    instance = make_instance(Scenario.preset("paper"), seed=0)
-    s = instance.scenario
-    dqn = DQNConfig()
-    print(
-        f"paper scenario: U = {s.uavs}, D = {s.devices}, C = {s.n_clusters}, T = {s.horizon}, "
-        f"{s.rate / 1e6:g} Mbps {s.duplex} duplex; torch threads {args.threads}; "
-        f"B = {args.envs}, batch {dqn.batch_size}, updates/frame {dqn.updates_per_frame:g}"
-    )
-    header = f"{'scheme':<9} {'batched frames/s':>17} {'reference frames/s':>19} {'ratio':>7} {'100k episodes':>14}"
-    print(header)
-    print("-" * len(header))
-    for scheme in SCHEMES:
-        fast, _ = batched_rate(instance, scheme, dqn, args.envs, budget)
-        slow = reference_rate(instance, scheme, dqn, ref_frames)
-        minutes = PAPER_FRAMES / fast / 60
-        print(
-            f"{scheme:<9} {fast:>17,.0f} {slow:>19,.0f} {fast / slow:>7.1f} {minutes:>11.1f} min",
-            flush=True,
-        )
+    budget = args.seconds if args.seconds is not None else (2.0 if args.quick else 10.0)
+    print(f"torch {torch.__version__}, {args.threads} thread(s), timing spells of {budget:g} s")
+    if "a" in args.tables:
+        table_limit(budget, (3, 10))
+    if "b" in args.tables:
+        table_same_work(budget, 200 if args.quick else 1000)
+    if "c" in args.tables:
+        table_seeds(budget, (0, 1, 2))
 
 
 if __name__ == "__main__":

@@ -71,7 +71,8 @@ def load_checkpoint(path: str | Path, with_replay: bool = True) -> dict:
     """
     path = Path(path)
     try:
-        data = torch.load(io.BytesIO(path.read_bytes()), weights_only=True)
+        # map_location: a checkpoint written on a GPU loads on any machine.
+        data = torch.load(io.BytesIO(path.read_bytes()), weights_only=True, map_location="cpu")
     except OSError as exc:
         raise CheckpointError(f"cannot read checkpoint {path}: {exc.strerror}") from None
     except Exception as exc:  # unpickling errors of every kind

@@ -143,6 +143,12 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         help=f"{docs['threads']} (default: {d.threads})",
     )
     g.add_argument(
+        "--device",
+        default=d.device,
+        metavar="DEV",
+        help=f"{docs['device']} (default: {d.device}); the simulator stays on the CPU",
+    )
+    g.add_argument(
         "--max-joint-actions",
         type=positive_int,
         default=d.max_joint_actions,
@@ -308,7 +314,7 @@ def _resumed_trainer(args: argparse.Namespace):
         )
     if not Path(args.out).is_dir():
         raise AoiOptError(f"--out {args.out}: no such run folder to resume")
-    overrides = {"threads": args.threads}
+    overrides = {"threads": args.threads, "device": args.device}
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
     trainer = Trainer.resume(Path(args.out), **overrides)
@@ -347,6 +353,7 @@ def _new_trainer(args: argparse.Namespace):
         checkpoint_every=args.checkpoint_every,
         out_dir=out,
         threads=args.threads,
+        device=args.device,
         max_joint_actions=args.max_joint_actions,
     )
     return Trainer(instance, config, dqn, seeds=seeds if len(seeds) > 1 else None)

@@ -25,12 +25,13 @@ choice, made to learn well on the batched trainer and written down here:
   next state (``bootstrap_at_horizon``), since the state does not show the frame number.
 
 :class:`TrainConfig` holds the run: scheme, episodes, parallel episodes, seed, evaluation and
-checkpoint periods, output folder, threads.
+checkpoint periods, output folder, threads, device.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,6 +134,9 @@ class TrainConfig(_Config):
         None, "folder for config, metrics CSV and checkpoint (none: keep nothing)"
     )
     threads: int = _f(1, "torch CPU threads")
+    device: str = _f(
+        "cpu", "torch device of the networks, replay and updates: cpu, cuda, cuda:N or mps"
+    )
     max_joint_actions: int = _f(
         1 << 18, "largest C-RL joint action space (5C)^U held (2^18: U = 3 at C = 12 fits)"
     )
@@ -146,6 +150,10 @@ class TrainConfig(_Config):
         _int_at_least(self, "max_joint_actions", 1)
         for name in ("eval_every", "checkpoint_every", "seed", "eval_seed"):
             _int_at_least(self, name, 0)
+        if not isinstance(self.device, str) or not re.fullmatch(
+            r"cpu|cuda(:\d+)?|mps", self.device
+        ):
+            raise RLConfigError("device", f"got {self.device!r}; allowed: cpu, cuda, cuda:N, mps")
 
 
 def _positive(cfg, *names):

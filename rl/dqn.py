@@ -59,11 +59,14 @@ def mask_illegal(q: torch.Tensor, legal: torch.Tensor, n_clusters: int) -> torch
     broadcasting over the K action axes, never building the joint mask.
     """
     k = legal.shape[-2]
+    if k == 1:  # action a = move * C + cluster: the move mask broadcasts over the C clusters
+        lead = q.shape[:-1]
+        illegal = ~legal[..., 0, :, None]  # (..., 5, 1)
+        return q.view(*lead, 5, n_clusters).masked_fill(illegal, -torch.inf).view(q.shape)
     per_uav = legal.repeat_interleave(n_clusters, dim=-1)  # (..., K, 5C)
-    if k == 1:
-        return q.masked_fill(~per_uav[..., 0, :], -torch.inf)
     a = 5 * n_clusters
-    penalty = torch.zeros(per_uav.shape, dtype=q.dtype).masked_fill_(~per_uav, -torch.inf)
+    penalty = torch.zeros(per_uav.shape, dtype=q.dtype, device=q.device)
+    penalty.masked_fill_(~per_uav, -torch.inf)
     out = q.reshape(*q.shape[:-1], *([a] * k)).clone()
     lead = q.dim() - 1
     for i in range(k):
@@ -140,7 +143,8 @@ def select_actions(
     -------
     ndarray of int64, shape (G, B)
     """
-    greedy = mask_illegal(q, torch.from_numpy(legal), n_clusters).argmax(dim=-1).numpy()
+    legal_t = torch.from_numpy(legal).to(q.device)
+    greedy = mask_illegal(q, legal_t, n_clusters).argmax(dim=-1).cpu().numpy()
     drawn = exploration(legal, n_clusters, eps, rng)
     if drawn is None:
         return greedy
@@ -148,10 +152,10 @@ def select_actions(
     return np.where(explore, random, greedy)
 
 
-def _adam_options() -> dict:
-    """Fused Adam where this torch has it on CPU (same arithmetic, one kernel per step)."""
+def _adam_options(device: torch.device) -> dict:
+    """Fused Adam where this torch has it on the device (same arithmetic, one kernel per step)."""
     try:
-        torch.optim.Adam([torch.zeros(1, requires_grad=True)], fused=True)
+        torch.optim.Adam([torch.zeros(1, device=device, requires_grad=True)], fused=True)
     except (RuntimeError, TypeError, ValueError):
         return {"foreach": True}
     return {"fused": True}
@@ -192,6 +196,11 @@ class QNetworks:
     def __init__(self, online: StackedMLP):
         self.online = online
 
+    @property
+    def device(self) -> torch.device:
+        """Where the networks live."""
+        return self.online.weights[0].device
+
     @torch.no_grad()
     def q_values(self, x: torch.Tensor) -> torch.Tensor:
         """Online Q-values ``(G, B, A)`` of inputs ``(G, B, in)``."""
@@ -219,6 +228,9 @@ class DQNLearner(QNetworks):
         Source of the initial weights. S generators: S seeds trained together, generator s
         drawing the G / S networks of block s exactly as a run of that seed alone draws its
         networks.
+    device : str or torch.device
+        Where networks, optimiser state and updates live. Initial weights are always drawn on
+        the CPU, so a seed starts from the same networks on every device.
     """
 
     def __init__(
@@ -229,6 +241,7 @@ class DQNLearner(QNetworks):
         controlled: int,
         cfg: DQNConfig,
         generator,
+        device: str | torch.device = "cpu",
     ):
         self.cfg = cfg
         self.groups = groups
@@ -242,10 +255,12 @@ class DQNLearner(QNetworks):
         per = groups // self.seeds
         nets = [StackedMLP(per, in_dim, cfg.hidden, self.n_actions, generator=g) for g in gens]
         online = nets[0] if self.seeds == 1 else StackedMLP.stack(nets)
-        super().__init__(online)
+        super().__init__(online.to(device))
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, **_adam_options())
+        self.optimizer = torch.optim.Adam(
+            self.online.parameters(), lr=cfg.lr, **_adam_options(self.device)
+        )
         self.updates = 0
 
     def seed_block(self, s: int) -> slice:

@@ -78,6 +78,8 @@ class Replay:
         Number K of UAVs one action moves.
     obs_dtype : torch.dtype
         Integer dtype of the raw observations.
+    device : str or torch.device
+        Where the buffer lives (sampled batches come out there).
     """
 
     def __init__(
@@ -87,23 +89,29 @@ class Replay:
         raw_dim: int,
         controlled: int = 1,
         obs_dtype: torch.dtype = torch.int16,
+        device: str | torch.device = "cpu",
     ):
         if capacity < 1 or groups < 1 or raw_dim < 1 or controlled < 1:
             raise ValueError("capacity, groups, raw_dim and controlled must be >= 1")
         self.capacity = int(capacity)
         self.groups = int(groups)
         g, n = self.groups, self.capacity
+        self.device = dev = torch.device(device)
         # State and next state of a slot side by side: pairs[g, 0, i] and pairs[g, 1, i].
-        self.pairs = torch.zeros(g, 2, n, raw_dim, dtype=obs_dtype)
-        self.action = torch.zeros(g, n, dtype=torch.int64)
-        self.reward = torch.zeros(g, n, dtype=torch.float32)
-        self.next_legal = torch.zeros(g, n, controlled, 5, dtype=torch.bool)
-        self.done = torch.zeros(n, dtype=torch.bool)
+        self.pairs = torch.zeros(g, 2, n, raw_dim, dtype=obs_dtype, device=dev)
+        self.action = torch.zeros(g, n, dtype=torch.int64, device=dev)
+        self.reward = torch.zeros(g, n, dtype=torch.float32, device=dev)
+        self.next_legal = torch.zeros(g, n, controlled, 5, dtype=torch.bool, device=dev)
+        self.done = torch.zeros(n, dtype=torch.bool, device=dev)
         self.pos = 0
         self.size = 0
-        self._group_index = torch.arange(g)[:, None]
+        self._group_index = torch.arange(g, device=dev)[:, None]
         # Row of pairs[g, p, 0] in the (G * 2 * capacity, R) view, shape (G, 2, 1).
-        self._pair_rows = (torch.arange(g)[:, None, None] * 2 + torch.arange(2)[None, :, None]) * n
+        rows = (
+            torch.arange(g, device=dev)[:, None, None] * 2
+            + torch.arange(2, device=dev)[None, :, None]
+        )
+        self._pair_rows = rows * n
 
     @property
     def obs(self) -> torch.Tensor:
@@ -143,13 +151,13 @@ class Replay:
         if self.pos + b <= self.capacity:  # one contiguous block: slices, no index tensor
             idx = slice(self.pos, self.pos + b)
         else:
-            idx = (self.pos + torch.arange(b)) % self.capacity
-        self.pairs[:, 0, idx] = obs.to(self.pairs.dtype)
-        self.pairs[:, 1, idx] = next_obs.to(self.pairs.dtype)
-        self.action[:, idx] = action
-        self.reward[:, idx] = reward.to(torch.float32)
-        self.next_legal[:, idx] = next_legal
-        self.done[idx] = done
+            idx = (self.pos + torch.arange(b, device=self.device)) % self.capacity
+        self.pairs[:, 0, idx] = obs.to(self.device, self.pairs.dtype)
+        self.pairs[:, 1, idx] = next_obs.to(self.device, self.pairs.dtype)
+        self.action[:, idx] = action.to(self.device)
+        self.reward[:, idx] = reward.to(self.device, torch.float32)
+        self.next_legal[:, idx] = next_legal.to(self.device)
+        self.done[idx] = done.to(self.device)
         self.pos = int((self.pos + b) % self.capacity)
         self.size = min(self.size + b, self.capacity)
 
@@ -164,11 +172,11 @@ class Replay:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay")
         if isinstance(rngs, np.random.Generator):
-            return torch.from_numpy(rngs.integers(0, self.size, size=(self.groups, batch)))
-        per = self.groups // len(rngs)
-        return torch.from_numpy(
-            np.concatenate([r.integers(0, self.size, size=(per, batch)) for r in rngs])
-        )
+            idx = rngs.integers(0, self.size, size=(self.groups, batch))
+        else:
+            per = self.groups // len(rngs)
+            idx = np.concatenate([r.integers(0, self.size, size=(per, batch)) for r in rngs])
+        return torch.from_numpy(idx).to(self.device)
 
     def sample(self, batch: int, rngs) -> Batch:
         """``batch`` transitions per learner, drawn by :meth:`draw_indices`."""

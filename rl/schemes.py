@@ -91,6 +91,15 @@ class Scheme:
         sy = 1.0 / (s.grid_y - 1) if s.grid_y > 1 else 0.0
         self._scale_cells = (sx, sy)
         self._scale = self._base_scale(1)
+        self.device = torch.device("cpu")
+
+    def to(self, device: str | torch.device) -> Scheme:
+        """Make observations and network inputs on ``device`` (that of the learner's networks)."""
+        self.device = torch.device(device)
+        for name, value in vars(self).items():
+            if isinstance(value, torch.Tensor):
+                setattr(self, name, value.to(self.device))
+        return self
 
     @property
     def in_dim(self) -> int:
@@ -142,7 +151,7 @@ class Scheme:
         raw[:, :, 0] = i.T
         raw[:, :, 1] = j.T
         raw[:, :, 2 : 2 + self.n_clusters] = self._ages_seen(state)
-        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw)))
+        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw))).to(self.device)
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         """Network inputs ``(G, N, in_dim)`` of raw observations ``(G, N, R)``."""
@@ -254,7 +263,7 @@ class CoMARL(Scheme):
         raw[:, :, 0] = i.T
         raw[:, :, 1] = j.T
         raw[:, :, 2 : 2 + c] = state.ages[None]
-        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw)))
+        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw))).to(self.device)
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         c = self.n_clusters
@@ -277,9 +286,11 @@ class CoMARL(Scheme):
         b = raw.shape[1]
         base = (raw[..., : 2 + c] * self._scale).view(sn, u_n, b, 2 + c)
         width = 5 + c
-        chosen_hot = torch.zeros(sn, b, u_n * width)
+        dev = self.device
+        chosen_hot = torch.zeros(sn, b, u_n * width, device=dev)
         legal_g = self.group_legal(legal)  # (S U, B, 1, 5)
-        illegal = (~legal_action_mask(torch.from_numpy(legal_g), c)).view(sn, u_n, b, 5 * c)
+        illegal = ~legal_action_mask(torch.from_numpy(legal_g).to(dev), c)
+        illegal = illegal.view(sn, u_n, b, 5 * c)
         drawn = exploration(legal_g, c, eps, rng)
         if drawn is not None:
             explore = drawn[0].reshape(sn, u_n, b)
@@ -289,17 +300,17 @@ class CoMARL(Scheme):
             u = int(u)
             x = torch.cat([base[:, u], chosen_hot], dim=2)  # (S, B, in)
             q = learner.q_values_groups(slice(u, None, u_n), x)
-            a = q.masked_fill_(illegal[:, u], -torch.inf).argmax(dim=2).numpy()
+            a = q.masked_fill_(illegal[:, u], -torch.inf).argmax(dim=2).cpu().numpy()
             if drawn is not None:
                 a = np.where(explore[:, u], random[:, u], a)
             actions[:, u] = a
-            chosen_hot[:, :, u * width : (u + 1) * width] = self._hot_table[torch.from_numpy(a) + 1]
+            chosen = torch.from_numpy(a).to(dev) + 1
+            chosen_hot[:, :, u * width : (u + 1) * width] = self._hot_table[chosen]
         # Action slots of the stored observations: v's action where v precedes u, else -1.
         per_episode = actions.transpose(0, 2, 1)[:, None]  # (S, 1, B, U)
         slots = np.where(self._precedes[None, :, None, :], per_episode, -1)  # (S, U, B, U)
-        raw[..., 2 + c :] = torch.from_numpy(
-            slots.reshape(sn * u_n, b, u_n).astype(raw.numpy().dtype)
-        )
+        slots = slots.reshape(sn * u_n, b, u_n).astype(self._np_dtype)
+        raw[..., 2 + c :] = torch.from_numpy(slots).to(dev)
         return raw, actions.reshape(sn * u_n, b)
 
     def final_observation(self, learner, state, legal, eps, rng):
@@ -344,7 +355,7 @@ class CRL(Scheme):
         raw[0, :, 0 : 2 * self.n_uavs : 2] = i
         raw[0, :, 1 : 2 * self.n_uavs : 2] = j
         raw[0, :, 2 * self.n_uavs :] = state.ages
-        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw)))
+        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw))).to(self.device)
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         return raw.to(torch.float32) * self._scale

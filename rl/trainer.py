@@ -207,6 +207,7 @@ class Trainer:
         self.runs = [_SeedRun(self._seed_config(config, x, several), config.envs) for x in seeds]
         self.config = self.runs[0].config if len(seeds) == 1 else config
         self.sim = SwarmSimulator(instance)
+        self.device = _usable_device(config.device)
         n = len(seeds)
         self.scheme = make_scheme(
             config.scheme,
@@ -214,7 +215,7 @@ class Trainer:
             config.max_joint_actions,
             hidden_last=self.dqn.hidden[-1],
             seeds=n,
-        )
+        ).to(self.device)
         s = self.scheme
         self.groups = s.groups  # networks of one seed
         self.learner = DQNLearner(
@@ -224,9 +225,10 @@ class Trainer:
             s.controlled,
             self.dqn,
             [r.init_generator for r in self.runs],
+            device=self.device,
         )
         self.replay = Replay(
-            self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, s.obs_dtype
+            self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, s.obs_dtype, self.device
         )
         self.episodes_done = 0
         self.frames = 0  # episode-frames of each seed
@@ -289,7 +291,7 @@ class Trainer:
         raw, actions = scheme.act(learner, state, sim.legal_moves(state), self.epsilon(), rngs)
         aoi_sum = np.zeros(episodes)
         cost_sum = np.zeros(episodes)
-        reward_sum = torch.zeros(learner.groups, dtype=torch.float64)
+        reward_sum = torch.zeros(learner.groups, dtype=torch.float64, device=self.device)
         started = self.reward_mean is not None
         for t in range(horizon):
             moves, clusters = scheme.decode(actions)
@@ -304,6 +306,7 @@ class Trainer:
                 next_actions = None
             done = np.zeros(batch, dtype=bool) if bootstrap else out.done[:batch]
             scaled = torch.from_numpy(np.ascontiguousarray(rewards * scale, dtype=np.float32))
+            scaled = scaled.to(self.device)
             self.replay.add(
                 raw,
                 torch.from_numpy(actions),
@@ -365,7 +368,7 @@ class Trainer:
             self.instance,
             self.config.max_joint_actions,
             hidden_last=self.dqn.hidden[-1],
-        )
+        ).to(self.device)
         networks = self.learner if len(self.runs) == 1 else self.learner.greedy_view(index)
         return LearnedPolicy(networks, scheme)
 
@@ -721,12 +724,29 @@ class Trainer:
         self.update_credit = float(p["update_credit"])
         if p["reward_mean"] is not None:
             if self.reward_mean is None:
-                self.reward_mean = torch.zeros(self.learner.groups)
+                self.reward_mean = torch.zeros(self.learner.groups, device=self.device)
             self.reward_mean[block] = p["reward_mean"]
         run.best_objective = p.get("best_objective")
         run.best_episodes = int(p.get("best_episodes", 0))
         run.recent_aoi.extend(p["recent_aoi"])
         run.last_stats = dict(p["last_stats"])
+
+
+def _usable_device(name: str) -> torch.device:
+    """``torch.device(name)``, refused with a one-line error where this machine lacks it."""
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise RLConfigError(
+                "device", f"{name}: CUDA is not available here (torch {torch.__version__}); use cpu"
+            )
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise RLConfigError(
+                "device", f"{name}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise RLConfigError("device", f"{name}: MPS is not available here; use cpu")
+    return device
 
 
 def _row_episodes(row: dict) -> int:

@@ -7,7 +7,10 @@ schedule and scheme observations are this package's (reward centering is left ou
 nothing measurable), so the comparison in ``benchmarks/bench_training.py`` measures only the
 way of training: batched episodes and stacked networks against agent-by-agent loops.
 
-It is a benchmark baseline, not a supported trainer: no checkpoints, no evaluation.
+It is a benchmark baseline, not a supported trainer (so it lives beside the benchmark, not in
+the library): no checkpoints, no evaluation. Target networks follow ``target_update``: hard
+copies every ``target_period`` steps of each agent, or soft (Polyak) updates with ``tau`` after
+every step, as the authors' trainer does.
 """
 
 from __future__ import annotations
@@ -23,10 +26,9 @@ from torch import nn
 
 from aoi_opt.instance import Instance
 from aoi_opt.simulator import SwarmSimulator
-
-from .config import DQNConfig
-from .dqn import legal_action_mask, random_legal_actions
-from .schemes import make_scheme
+from rl.config import DQNConfig
+from rl.dqn import legal_action_mask, random_legal_actions
+from rl.schemes import make_scheme
 
 __all__ = ["ReferenceTrainer"]
 
@@ -127,6 +129,12 @@ class ReferenceTrainer:
         self.opts[u].zero_grad()
         loss.backward()
         self.opts[u].step()
+        if d.target_update == "soft":
+            with torch.no_grad():
+                for t, o in zip(
+                    self.targets[u].parameters(), self.nets[u].parameters(), strict=True
+                ):
+                    t.lerp_(o, d.tau)
 
     def train_frames(self, frames: int) -> float:
         """Train for ``frames`` frames; return frames per second (learning included once the
@@ -155,7 +163,8 @@ class ReferenceTrainer:
                 if len(self.memory[u]) >= max(self.cfg.batch_size, self.cfg.learning_starts):
                     self._update_agent(u)
                     self.updates += 1
-            if self.updates and self.updates % (self.cfg.target_period * s.groups) == 0:
+            hard = self.cfg.target_update == "hard"
+            if hard and self.updates and self.updates % (self.cfg.target_period * s.groups) == 0:
                 for t, n in zip(self.targets, self.nets, strict=True):
                     t.load_state_dict(n.state_dict())
             state, raw, actions = out.state, next_raw, next_actions
