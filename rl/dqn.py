@@ -312,10 +312,42 @@ class DQNLearner(QNetworks):
             d_q = diff.clamp(-cfg.huber_delta, cfg.huber_delta) / n
         d_out = torch.zeros_like(acts[-1]).scatter_(-1, index, d_q.unsqueeze(-1))
         self.online.backward_into_grads(acts, d_out)
-        self.optimizer.step()
+        self._adam_step()
         self.updates += 1
         self._update_target()
         return StepStats(q, y, diff, self.seeds, cfg.loss, cfg.huber_delta)
+
+    def _adam_step(self) -> None:
+        """``optimizer.step()``; with fused Adam, its kernel called directly once the state
+        exists (the same call with the same arguments, without the optimizer's per-step
+        Python work, a tenth of a small network's step)."""
+        opt = self.optimizer
+        group = opt.param_groups[0]
+        params = group["params"]
+        if not group.get("fused") or any(p not in opt.state for p in params):
+            opt.step()
+            return
+        state = [opt.state[p] for p in params]
+        steps = [st["step"] for st in state]
+        beta1, beta2 = group["betas"]
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(
+            params,
+            [p.grad for p in params],
+            [st["exp_avg"] for st in state],
+            [st["exp_avg_sq"] for st in state],
+            [],
+            steps,
+            amsgrad=False,
+            lr=group["lr"],
+            beta1=beta1,
+            beta2=beta2,
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=False,
+            grad_scale=None,
+            found_inf=None,
+        )
 
     @torch.no_grad()
     def _update_target(self) -> None:

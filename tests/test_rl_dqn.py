@@ -163,3 +163,18 @@ def test_hard_and_soft_target_updates():
     torch.testing.assert_close(
         soft.target.weight0, 0.5 * before + 0.5 * soft.online.weight0.detach()
     )
+
+
+def test_direct_fused_adam_step_equals_the_optimizer_step():
+    cfg = DQNConfig(hidden=(8, 8), lr=1e-2)
+    batch = _batch(2, 16, 5, 1, 2, seed=4)
+    fast = DQNLearner(2, 5, 2, 1, cfg, torch.Generator().manual_seed(0))
+    plain = DQNLearner(2, 5, 2, 1, cfg, torch.Generator().manual_seed(0))
+    plain._adam_step = plain.optimizer.step  # the optimizer's own step, every time
+    for _ in range(5):
+        fast.update(batch, lambda r: r)
+        plain.update(batch, lambda r: r)
+    for a, b in zip(fast.online.parameters(), plain.online.parameters(), strict=True):
+        assert torch.equal(a, b)
+    for a, b in zip(fast.optimizer.state.values(), plain.optimizer.state.values(), strict=True):
+        assert all(torch.equal(a[k], b[k]) for k in ("step", "exp_avg", "exp_avg_sq"))
