@@ -32,7 +32,7 @@ from aoi_opt.io import atomic_write_bytes, write_json_atomic
 
 from .cells import Cell, jsonable
 from .outputs import write_cells_csv, write_cells_json
-from .runner import RunSummary, make_executor, run_cells
+from .runner import RunSummary, make_executor, run_cells, study_lock
 
 __all__ = [
     "StudyOptions",
@@ -274,6 +274,18 @@ def run_study(
     budget = study.budget(options)
     cells = study.cells(budget)
     out = Path(out_dir) if out_dir is not None else Path("runs") / name
+    with study_lock(out):  # one study per folder: a second is refused at once
+        return _run_locked(
+            name, options, study, budget, cells, out, executor, jobs, address, progress,
+            retry_failed, report_only, log, t0,
+        )  # fmt: skip
+
+
+def _run_locked(
+    name, options, study, budget, cells, out, executor, jobs, address, progress, retry_failed,
+    report_only, log, t0,
+) -> StudyOutcome:  # fmt: skip
+    """:func:`run_study` once the folder's lock is held."""
     meta = {
         "study": name,
         "quick": options.quick,
@@ -342,5 +354,5 @@ class _NoRun:
 
     name = "none"
 
-    def run(self, cells):
+    def run(self, cells, cell_dir):
         return iter(())

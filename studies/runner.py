@@ -7,36 +7,43 @@ text), wall time, the package version (``aoi_opt.__version__``), Python version,
 process. A task error never escapes :func:`run_cell`; only Ctrl-C does.
 
 :func:`run_cells` skips every cell whose result file ``OUT/cells/<cell.filename>`` already
-holds an ``ok`` or ``skipped`` record (and, unless ``retry_failed=False``, reruns failed ones),
-hands the rest to an executor, and writes each record the moment it comes back, atomically
-(:func:`aoi_opt.io.write_json_atomic`). A sweep that is stopped or crashes therefore resumes
-where it stopped, and one failing cell costs nothing but itself. Records are written by the
-driver process, so on a cluster they land on the machine that runs ``aoi-opt study``.
+holds a valid ``ok`` or ``skipped`` record of that very cell (:func:`record_problem`: the
+schema, the cell's digest, and the result fields its task promises; an invalid record is
+rerun), and, unless ``retry_failed=False``, reruns failed ones. It hands the rest to an
+executor; every record is written atomically (:func:`aoi_opt.io.write_json_atomic`) the
+moment its cell finishes, so a sweep that is stopped, crashes or is killed resumes where it
+stopped, and one failing cell costs nothing but itself. The study folder is locked
+(:func:`study_lock`) while cells run: a second study on the same folder is refused.
 
 Executors
 ---------
 ``local`` (:class:`LocalExecutor`)
-    ``jobs`` worker processes (default: every core) of a ``spawn`` process pool, one cell per
-    task, each worker limited to one BLAS/torch thread; ``jobs=1`` runs the cells in this
-    process, one after the other.
+    ``jobs`` worker processes (default: every core), each running cells one by one and
+    writing each record itself; no cell ever runs in the driver, so a cell that kills its
+    process costs only itself. Each worker is limited to one BLAS/torch thread and dies with
+    the driver (:mod:`studies.worker`).
 ``ray`` (:class:`RayExecutor`)
     One Ray task (one CPU) per cell, on a local Ray instance of ``jobs`` CPUs or on the
-    cluster at ``address`` (e.g. ``"auto"`` or ``"ray://head:10001"``). Ray is an optional
-    extra (``pip install 'aoi-opt[ray]'``) imported only here; every node needs aoi-opt
-    installed.
+    cluster at ``address`` (e.g. ``"auto"`` or ``"ray://head:10001"``); the driver writes the
+    records, on the machine that runs ``aoi-opt study``. Ray is an optional extra
+    (``pip install 'aoi-opt[ray]'``) imported only here; every node needs aoi-opt installed.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
+import math
 import os
 import platform
 import socket
+import subprocess
 import sys
 import time
 import traceback
 from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -61,6 +68,10 @@ __all__ = [
     "RunSummary",
     "run_cells",
     "read_record",
+    "record_problem",
+    "result_problem",
+    "study_lock",
+    "WorkerDied",
 ]
 
 #: ``format`` tag of a cell record file.
@@ -121,6 +132,9 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         result = jsonable(resolve_task(cell.task)(cell.params))
         if not isinstance(result, dict):
             raise TypeError(f"task {cell.task!r} returned {type(result).__name__}, not a dict")
+        problem = result_problem(cell.task, result)
+        if problem is not None:  # a record that resume would refuse is a failed one now
+            raise TypeError(problem)
         status = "ok"
     except CellSkipped as exc:
         status, error, result = "skipped", str(exc), None
@@ -152,22 +166,65 @@ def _error_text(exc: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------- executors
-def _worker_init() -> None:  # pragma: no cover (runs in the worker processes)
-    # One thread per worker: the cells are the parallelism. Set before torch/numpy BLAS load.
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(1)
+class WorkerDied(RuntimeError):
+    """The worker process running a cell ended before writing the cell's record."""
 
 
-def _wait_first(futures):
-    from concurrent.futures import FIRST_COMPLETED, wait
+class _Worker:
+    """One ``python -m studies.worker`` child and the cell it is running (None when idle)."""
 
-    return wait(list(futures), return_when=FIRST_COMPLETED)
+    def __init__(self):
+        env = dict(os.environ)
+        # One thread per worker: the cells are the parallelism. Set before BLAS/torch load.
+        env.update({v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
+        # The driver's import path, so that a "module:function" task imports as it does here.
+        env["PYTHONPATH"] = os.pathsep.join(
+            [str(Path(__file__).resolve().parents[1]), *(p for p in sys.path if p)]
+        )
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "studies.worker", str(os.getpid())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+            text=True,
+            bufsize=1,
+        )
+        self.cell: Cell | None = None
+        self.path: Path | None = None
+        self.t0 = 0.0
+
+    def send(self, cell: Cell, path: Path) -> None:
+        path.unlink(missing_ok=True)  # a stale (failed or invalid) record must not pass as new
+        self.cell, self.path, self.t0 = cell, path, time.perf_counter()
+        msg = {"cell": dataclasses.asdict(cell), "path": str(path)}
+        self.proc.stdin.write(json.dumps(msg) + "\n")
+        self.proc.stdin.flush()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """End the worker: close its input (idle) or terminate it (busy), then reap it."""
+        try:
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        if self.cell is not None and self.proc.poll() is None:
+            self.proc.terminate()
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.proc.stdout.close()
 
 
 class LocalExecutor:
-    """Cells on this machine: a process pool of ``jobs`` workers, or in-process for ``jobs=1``.
+    """Cells on this machine, each in a worker process: ``jobs`` of them at a time.
+
+    Every cell runs in a child process (``python -m studies.worker``), never in the driver,
+    so a cell that crashes, runs out of memory or calls ``os._exit`` costs only its own cell,
+    even when it is the only one left. A worker runs cells one after the other and writes
+    each record to ``cell_dir`` itself, the moment the cell finishes, so no finished cell is
+    lost if the driver dies; a worker that dies is replaced. Workers die with the driver
+    (:func:`studies.worker.die_with_parent`).
 
     Parameters
     ----------
@@ -182,78 +239,79 @@ class LocalExecutor:
             raise AoiOptError(f"--jobs: got {jobs}; must be >= 1")
         self.jobs = jobs or os.cpu_count() or 1
 
-    def run(self, cells: Sequence[Cell]) -> Iterator[tuple[Cell, dict]]:
-        """Yield ``(cell, record)`` as each cell finishes (in completion order)."""
-        if not cells:
-            return
-        if self.jobs == 1 or len(cells) == 1:
-            for cell in cells:
-                yield cell, run_cell(cell)
-            return
-        from concurrent.futures.process import BrokenProcessPool
+    def run(self, cells: Sequence[Cell], cell_dir: Path) -> Iterator[tuple[Cell, dict]]:
+        """Yield ``(cell, record)`` as each cell finishes (in completion order).
 
-        pool = self._pool(min(self.jobs, len(cells)))
-        unfinished: list[Cell] = []
-        try:
-            pending = {pool.submit(run_cell, cell): cell for cell in cells}
-            while pending:
-                done, _ = _wait_first(pending)
-                for fut in done:
-                    cell = pending.pop(fut)
-                    try:
-                        record = fut.result()
-                    except BrokenProcessPool:
-                        # A worker died (segfault, out of memory, os._exit): every cell in
-                        # flight fails with it, so run those again one process each.
-                        unfinished = [cell, *pending.values()]
-                        pending = {}
-                        break
-                    except Exception as exc:  # e.g. a result that cannot be pickled
-                        record = failed_record(cell, exc)
-                    yield cell, record
-        finally:
-            pool.shutdown(wait=False, cancel_futures=True)
-        if unfinished:
-            yield from self._isolated(unfinished)
+        Raises
+        ------
+        KeyboardInterrupt
+            When a cell was stopped by Ctrl-C (after every worker is stopped).
+        """
+        import selectors
 
-    def _pool(self, workers: int):
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        return ProcessPoolExecutor(
-            max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init
-        )
-
-    def _isolated(self, cells: Sequence[Cell]) -> Iterator[tuple[Cell, dict]]:
-        """Each cell in a fresh one-worker pool (``jobs`` at a time): a crash costs one cell."""
-        from concurrent.futures.process import BrokenProcessPool
+        from .worker import INTERRUPTED_STATUS
 
         queue = list(cells)
-        running: dict = {}
+        idle: list[_Worker] = []
+        everyone: list[_Worker] = []
+        sel = selectors.DefaultSelector()
+        interrupted = False
         try:
-            while queue or running:
-                while queue and len(running) < self.jobs:
+            while queue or len(everyone) > len(idle):
+                while queue and (idle or len(everyone) < self.jobs):
+                    if idle:
+                        worker = idle.pop()
+                    else:
+                        worker = _Worker()
+                        everyone.append(worker)
+                        sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
                     cell = queue.pop(0)
-                    pool = self._pool(1)
-                    running[pool.submit(run_cell, cell)] = (cell, pool, time.perf_counter())
-                done, _ = _wait_first(running)
-                for fut in done:
-                    cell, pool, t0 = running.pop(fut)
-                    try:
-                        record = fut.result()
-                    except BrokenProcessPool:
-                        died = BrokenProcessPool(
-                            "the worker process running this cell died (crash, out of memory or"
-                            " exit) before returning a result"
-                        )
-                        record = failed_record(cell, died, time.perf_counter() - t0)
-                    except Exception as exc:
-                        record = failed_record(cell, exc, time.perf_counter() - t0)
-                    pool.shutdown(wait=False)
+                    worker.send(cell, Path(cell_dir) / cell.filename)
+                for key, _ in sel.select():
+                    worker = key.data
+                    cell, path = worker.cell, worker.path
+                    answer = worker.proc.stdout.readline()
+                    if answer and json.loads(answer).get("interrupted"):
+                        interrupted = True
+                        break
+                    record = read_record(path, cell)
+                    if answer and record is not None:
+                        worker.cell = None
+                        idle.append(worker)
+                        yield cell, record
+                        continue
+                    # It died, or answered without a valid record: drop it (a new one starts).
+                    sel.unregister(worker.proc.stdout)
+                    everyone.remove(worker)
+                    worker.cell = None
+                    worker.stop()
+                    status = worker.proc.returncode
+                    if status == INTERRUPTED_STATUS:
+                        interrupted = True
+                        break
+                    if record is None:
+                        why = _death(status) if not answer else f"wrote no valid record to {path}"
+                        wall = time.perf_counter() - worker.t0
+                        record = failed_record(cell, WorkerDied(why), wall)
                     yield cell, record
+                if interrupted:
+                    raise KeyboardInterrupt
         finally:
-            for _cell, pool, _t0 in running.values():
-                pool.shutdown(wait=False, cancel_futures=True)
+            sel.close()
+            for worker in everyone:
+                worker.stop()
+
+
+def _death(status: int | None) -> str:
+    how = (
+        f"was killed by signal {-status}"
+        if status is not None and status < 0
+        else f"exited with status {status}"
+    )
+    return (
+        f"the worker process running this cell {how} (crash, out of memory or exit)"
+        " before writing its record"
+    )
 
 
 class RayExecutor:
@@ -283,8 +341,8 @@ class RayExecutor:
         self.address = address
         self.jobs = jobs
 
-    def run(self, cells: Sequence[Cell]) -> Iterator[tuple[Cell, dict]]:
-        """Yield ``(cell, record)`` as each Ray task finishes."""
+    def run(self, cells: Sequence[Cell], cell_dir: Path) -> Iterator[tuple[Cell, dict]]:
+        """Yield ``(cell, record)`` as each Ray task finishes (the driver writes the records)."""
         if not cells:
             return
         import ray
@@ -356,15 +414,133 @@ class RunSummary:
     wall_s: float = 0.0
 
 
-def read_record(path: Path) -> dict | None:
-    """The cell record at ``path``, or None if it is missing or not a record."""
+_STATUSES = ("ok", "skipped", "failed")
+#: Fields every record holds, with the JSON types allowed (``float`` also admits an integer).
+_RECORD_FIELDS: dict[str, tuple[type, ...]] = {
+    "study": (str,),
+    "key": (str,),
+    "task": (str,),
+    "params": (dict,),
+    "digest": (str,),
+    "status": (str,),
+    "error": (str, type(None)),
+    "wall_s": (float, int, type(None)),
+}
+
+
+def record_problem(data: Any, cell: Cell | None = None) -> str | None:
+    """Why ``data`` is not a valid record (of ``cell``, if given), or None when it is.
+
+    A valid record has the format tag and version, every field of ``_RECORD_FIELDS`` with its
+    type, a known status, a dict ``result`` when ``ok`` (holding the fields its task promises:
+    :data:`studies.tasks.RESULT_FIELDS`) and a null one otherwise; given a cell, its digest,
+    key and task must be the cell's.
+    """
+    if not isinstance(data, dict) or data.get("format") != CELL_FORMAT:
+        return f"not a {CELL_FORMAT} record"
+    if data.get("version") != CELL_VERSION:
+        return f"record version {data.get('version')!r}; this aoi-opt reads {CELL_VERSION}"
+    for name, kinds in _RECORD_FIELDS.items():
+        if name not in data:
+            return f"record field {name!r} is missing"
+        if not isinstance(data[name], kinds) or isinstance(data[name], bool):
+            return f"record field {name!r} is {type(data[name]).__name__}"
+    if data["status"] not in _STATUSES:
+        return f"record status {data['status']!r}; allowed: {', '.join(_STATUSES)}"
+    if cell is not None:
+        for name, want in (("digest", cell.digest), ("key", cell.key), ("task", cell.task)):
+            if data[name] != want:
+                return f"record {name} {data[name]!r} is not this cell's ({want!r})"
+    result = data.get("result")
+    if data["status"] != "ok":
+        return None if result is None else "a record that is not ok must have a null result"
+    if not isinstance(result, dict):
+        return "an ok record must have a result object"
+    return result_problem(data["task"], result)
+
+
+def result_problem(task: str, result: dict) -> str | None:
+    """Why ``result`` does not hold what ``task`` promises (:data:`studies.tasks.RESULT_FIELDS`)."""
+    from .tasks import RESULT_FIELDS
+
+    for name, kinds in RESULT_FIELDS.get(task, {}).items():
+        if name not in result:
+            return f"task {task!r} result lacks field {name!r}"
+        value = result[name]
+        if isinstance(value, bool) or not isinstance(value, kinds):
+            return f"task {task!r} result field {name!r} is {type(value).__name__}"
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"task {task!r} result field {name!r} is {value}"
+    return None
+
+
+def read_record(path: Path, cell: Cell | None = None) -> dict | None:
+    """The valid record (of ``cell``, if given) at ``path``, or None (missing or invalid)."""
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         return None
-    if not isinstance(data, dict) or data.get("format") != CELL_FORMAT:
-        return None
-    return data
+    return data if record_problem(data, cell) is None else None
+
+
+_HELD: dict[Path, tuple[int, int]] = {}  # folder -> (open lock file descriptor, depth)
+
+
+@contextmanager
+def study_lock(out_dir: str | Path):
+    """Hold the lock of study folder ``out_dir`` (``out_dir/.lock``) for the ``with`` body.
+
+    Two studies on one folder would both run every cell and interleave their records; the
+    second is refused at once. The kernel drops the lock when its holder dies (``flock``),
+    so a killed study never leaves the folder locked. Re-entrant within one process.
+
+    Raises
+    ------
+    AoiOptError
+        If another process holds the lock.
+    """
+    folder = Path(out_dir).resolve()
+    if folder in _HELD:
+        fd, depth = _HELD[folder]
+        _HELD[folder] = (fd, depth + 1)
+        try:
+            yield
+        finally:
+            fd, depth = _HELD[folder]
+            _HELD[folder] = (fd, depth - 1)
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        _flock(fd, path)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        _HELD[folder] = (fd, 1)
+        try:
+            yield
+        finally:
+            del _HELD[folder]
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _flock(fd: int, path: Path) -> None:
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover (Windows): no lock, as before
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = path.read_text().strip() or "?"
+        except OSError:
+            holder = "?"
+        raise AoiOptError(
+            f"study folder {path.parent} is in use by another study (pid {holder}, lock {path});"
+            " wait for it to finish or use another --out"
+        ) from None
 
 
 def run_cells(
@@ -397,13 +573,18 @@ def run_cells(
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise AoiOptError(f"duplicate cell keys: {', '.join(dup[:5])}")
-    cell_dir = Path(out_dir) / "cells"
+    with study_lock(out_dir):
+        return _run_cells(cells, Path(out_dir), executor, progress, retry_failed, log)
+
+
+def _run_cells(cells, out_dir, executor, progress, retry_failed, log) -> RunSummary:
+    cell_dir = out_dir / "cells"
     cell_dir.mkdir(parents=True, exist_ok=True)
     executor = executor if executor is not None else LocalExecutor()
     records: dict[str, dict] = {}
     todo: list[Cell] = []
     for cell in cells:
-        rec = read_record(cell_dir / cell.filename)
+        rec = read_record(cell_dir / cell.filename, cell)  # an invalid record reruns
         if rec is not None and (
             rec.get("status") in _DONE or (rec.get("status") == "failed" and not retry_failed)
         ):
@@ -431,7 +612,7 @@ def run_cells(
     t0 = time.perf_counter()
     n = reused
     try:
-        for cell, rec in executor.run(todo):
+        for cell, rec in executor.run(todo, cell_dir):
             write_json_atomic(cell_dir / cell.filename, rec)
             records[cell.key] = rec
             n += 1

@@ -41,6 +41,7 @@ from aoi_opt.simulator import SwarmSimulator
 
 __all__ = [
     "TASKS",
+    "RESULT_FIELDS",
     "instance_spec",
     "build_instance",
     "make_study_policy",
@@ -270,6 +271,25 @@ def complexity_task(params: dict) -> dict:
         row.pop("scheme", None)
     return {**_about(inst), **row}
 
+
+_NUMBER = (float, int)
+_ABOUT = {"instance_digest": (str,), "n_clusters": (int,)}
+_SCORE = {**_ABOUT, "objective": _NUMBER, "average_aoi": _NUMBER, "power_term": _NUMBER}
+#: Task name -> the result fields it always returns and their JSON types: what a cell record
+#: must hold to be reused on resume (studies.runner.record_problem) and what reports read.
+RESULT_FIELDS: dict[str, dict[str, tuple[type, ...]]] = {
+    "policy": _SCORE,
+    "learner": {**_SCORE, "train_episodes": (int,)},
+    "milp": {**_ABOUT, "status": (str,), "objective": (*_NUMBER, type(None))},
+    "lp": {**_ABOUT, "status": (str,), "bound": _NUMBER},
+    "scheduling-bound": {**_ABOUT, "bound": (*_NUMBER, type(None))},
+    "complexity": {
+        **_ABOUT,
+        "episode_time_s": _NUMBER,
+        "macs_per_decision": _NUMBER,
+        "signalling": _NUMBER,
+    },
+}
 
 #: Task name -> function, as cells name them.
 TASKS = {

@@ -134,7 +134,7 @@ def test_a_dying_worker_costs_only_its_own_cell(tmp_path):
     status = {r["key"]: r["status"] for r in summary.records}
     assert status == {"c/0": "ok", "c/1": "failed", "c/2": "ok"}
     died = next(r for r in summary.records if r["key"] == "c/1")
-    assert "BrokenProcessPool" in died["error"]
+    assert "WorkerDied" in died["error"] and "status 3" in died["error"]
 
 
 def test_executor_errors_are_one_clear_line(monkeypatch):

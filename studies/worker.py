@@ -1,0 +1,86 @@
+"""The child side of :class:`studies.runner.LocalExecutor`: a process that runs cells one by one.
+
+The driver starts ``python -m studies.worker PARENT_PID`` with pipes on stdin and stdout and
+sends one JSON line per cell::
+
+    {"cell": {"study": ..., "key": ..., "task": ..., "config": ...}, "path": "OUT/cells/F.json"}
+
+The worker runs the cell (:func:`studies.runner.run_cell`), writes its record to ``path``
+atomically *itself*, so that a finished cell survives the death of the driver, and answers
+one JSON line ``{"key": KEY}`` (``{"key": KEY, "interrupted": true}`` when the cell was
+stopped by Ctrl-C, after which it exits with status 130 and writes no record). End of input
+ends it. Whatever a cell prints goes to stderr: stdout is kept for the answers.
+
+The worker dies with its driver: on Linux the kernel sends it SIGKILL when the driver exits
+(``prctl(PR_SET_PDEATHSIG)``), and everywhere a watchdog thread exits it when its parent
+process changes, so a ``kill -9`` of ``aoi-opt study`` leaves no worker running.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+__all__ = ["main", "die_with_parent", "INTERRUPTED_STATUS"]
+
+#: Exit status of a worker whose cell was stopped by Ctrl-C.
+INTERRUPTED_STATUS = 130
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Make this process exit as soon as process ``parent_pid`` is gone."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):  # pragma: no cover (no libc prctl): the watchdog stays
+            pass
+    if os.getppid() != parent_pid:  # the parent died before the line above took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Serve cells from stdin until it closes (module docstring)."""
+    argv = sys.argv[1:] if argv is None else argv
+    die_with_parent(int(argv[0]))
+    # Answers go to the original stdout; anything a cell prints goes to stderr.
+    answers = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+
+    from aoi_opt.io import write_json_atomic
+
+    from .cells import Cell
+    from .runner import run_cell
+
+    for line in sys.stdin:
+        msg = json.loads(line)
+        cell = Cell(**msg["cell"])
+        try:
+            record = run_cell(cell)
+        except KeyboardInterrupt:
+            answers.write(json.dumps({"key": cell.key, "interrupted": True}) + "\n")
+            return INTERRUPTED_STATUS
+        write_json_atomic(msg["path"], record)
+        answers.write(json.dumps({"key": cell.key}) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # Ctrl-C between cells: the driver reports it
+        sys.exit(INTERRUPTED_STATUS)
