@@ -68,6 +68,8 @@ __all__ = [
     "instance_from_args",
     "positive_int",
     "nonnegative_int",
+    "output_path",
+    "check_not_an_input",
     "print_json",
 ]
 
@@ -122,6 +124,31 @@ def positive_int(text: str) -> int:
 def nonnegative_int(text: str) -> int:
     """argparse type: an integer >= 0."""
     return _int_at_least(text, 0)
+
+
+def output_path(text: str) -> str:
+    """argparse type: a file or folder to write; an empty path (``--out ''``) is refused."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path names no file; give one")
+    return text
+
+
+def check_not_an_input(out: str | os.PathLike, option: str, *inputs) -> None:
+    """Refuse an output path that names one of the command's input files.
+
+    Raises
+    ------
+    AoiOptError
+        If ``out`` and an input are the same file (or resolve to the same path).
+    """
+    for given in inputs:
+        if given is None:
+            continue
+        same = os.path.realpath(out) == os.path.realpath(given)
+        if not same and os.path.exists(out) and os.path.exists(given):
+            same = os.path.samefile(out, given)
+        if same:
+            raise AoiOptError(f"{option}: {out} is an input of this command; write elsewhere")
 
 
 def _int_at_least(text: str, lo: int) -> int:
@@ -331,7 +358,13 @@ def _scenario_run(args: argparse.Namespace) -> int:
 
 
 def _instance_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", metavar="FILE", required=True, help="instance file to write (JSON)")
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        type=output_path,
+        required=True,
+        help="instance file to write (JSON)",
+    )
     p.add_argument(
         "--seed",
         type=nonnegative_int,
@@ -343,6 +376,7 @@ def _instance_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _instance_run(args: argparse.Namespace) -> int:
+    check_not_an_input(args.out, "--out", args.scenario if args.scenario else None)
     inst = make_instance(scenario_from_args(args), seed=args.seed)
     try:
         inst.save(args.out)
@@ -415,12 +449,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
 
     inst = instance_from_args(args)
     options = _policy_options(args.policy_option)
-    try:
-        policy = make_policy(args.policy, inst, **options)
-    except TypeError as exc:
-        if not options:
-            raise
-        raise AoiOptError(f"policy {args.policy!r} rejects its options: {exc}") from None
+    policy = make_policy(args.policy, inst, **options)  # a bad option: one line naming it
     progress = args.progress
     if progress is None:
         progress = not args.json and sys.stderr.isatty()

@@ -197,7 +197,7 @@ class Instance:
             )
         except ScenarioError as exc:
             raise InstanceFileError(f"{path}: {exc}") from None
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise InstanceFileError(f"{path}: malformed arrays ({exc})") from None
 
 

@@ -84,7 +84,7 @@ def integer_array(value, name: str) -> np.ndarray:
     ):
         try:
             as_float = arr.astype(float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ValueError(f"{name} must hold integers") from None
         if not np.all(np.isfinite(as_float)) or np.any(as_float != np.round(as_float)):
             raise ValueError(f"{name} must hold whole numbers, got a fractional value")

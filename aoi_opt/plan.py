@@ -21,6 +21,7 @@ from .geometry import MOVE_NAMES, N_MOVES
 from .instance import Instance
 from .io import integer_array, read_versioned_json, write_json_atomic
 from .simulator import SwarmSimulator
+from .validate import FieldError, as_list
 
 __all__ = ["Plan", "PlanScore", "evaluate_plan", "PLAN_FORMAT", "PLAN_VERSION"]
 
@@ -86,7 +87,10 @@ class Plan:
         """Read a plan file; a malformed file raises :class:`InstanceFileError`."""
         data = read_versioned_json(path, PLAN_FORMAT, (PLAN_VERSION,))
         try:
-            moves = [[MOVE_NAMES.index(m) for m in row] for row in data["moves"]]
+            rows = as_list(data["moves"], f"{path}: field 'moves'", "T rows of U move letters")
+            for row in rows:  # a row that is a string ("NSNS") is not U letters
+                as_list(row, f"{path}: field 'moves'", "T rows of U move letters")
+            moves = [[MOVE_NAMES.index(m) for m in row] for row in rows]
             return cls(
                 moves=np.array(moves, dtype=np.int64).reshape(len(moves), -1),
                 clusters=data["clusters"],
@@ -95,7 +99,9 @@ class Plan:
             )
         except KeyError as exc:
             raise InstanceFileError(f"{path}: missing field {exc}") from None
-        except (TypeError, ValueError) as exc:
+        except FieldError as exc:
+            raise InstanceFileError(str(exc)) from None
+        except (TypeError, ValueError, OverflowError) as exc:
             raise InstanceFileError(
                 f"{path}: field 'moves' must hold letters from {', '.join(MOVE_NAMES)} and"
                 f" field 'clusters' integers, in T rows of U ({exc})"

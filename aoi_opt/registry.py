@@ -41,4 +41,10 @@ def make_policy(name: str, instance, **options):
     factory = entries[name]
     if hasattr(factory, "load"):
         factory = factory.load()
-    return factory(instance, **options)
+    try:
+        return factory(instance, **options)
+    except (TypeError, ValueError, OverflowError) as exc:
+        if not options:  # no option to blame: a bug, or the instance's own error
+            raise
+        given = ", ".join(f"{k}={v!r}" for k, v in options.items())
+        raise AoiOptError(f"policy {name!r} rejects its option(s) {given}: {exc}") from None

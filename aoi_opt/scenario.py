@@ -25,6 +25,7 @@ from typing import Any
 
 from .errors import ScenarioError
 from .geometry import Grid
+from .validate import as_cell, as_float, as_int, as_list
 
 try:  # Python >= 3.11
     import tomllib
@@ -178,7 +179,7 @@ class Scenario:
     @classmethod
     def preset(cls, name: str = "paper", **overrides) -> Scenario:
         """A named preset (see :data:`PRESETS`) with field overrides applied."""
-        if name not in PRESETS:
+        if not isinstance(name, str) or name not in PRESETS:
             raise ScenarioError("preset", f"unknown preset {name!r}; allowed: {', '.join(PRESETS)}")
         return cls.from_dict({**PRESETS[name], **overrides})
 
@@ -201,6 +202,11 @@ class Scenario:
             raise ScenarioError("scenario", f"cannot read {path}: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
             raise ScenarioError("scenario", f"{path} is not valid TOML: {exc}") from None
+        if not data:
+            raise ScenarioError(
+                "scenario",
+                f"{path} sets no field; an empty file is no scenario (for the paper's, use --scenario paper)",
+            )
         preset = data.pop("preset", "paper")
         return cls.preset(preset, **{**data, **overrides})
 
@@ -237,10 +243,13 @@ class Scenario:
         kind = kinds[name]
         try:
             if kind == "int":
-                value = float(text)
-                if value != int(value):
-                    raise ValueError
-                return int(value)
+                try:
+                    return int(text)
+                except ValueError:  # "1e3" is 1000; "inf" (and "1e400") fail the range check
+                    value = float(text)
+                    if not (value.is_integer() or math.isinf(value)):
+                        raise
+                    return value if math.isinf(value) else int(value)
             if kind == "float":
                 return float(text)
             if kind == "str":
@@ -286,49 +295,43 @@ def _exact(x: float) -> Fraction:
 
 
 def _coerce(name: str, value):
-    """Normalise containers to tuples so the dataclass stays hashable and immutable."""
+    """Normalise containers to tuples so the dataclass stays hashable and immutable.
+
+    A scalar or a string where a list belongs (``no_fly = 5``) is refused, never iterated.
+    """
+    cells = "a list of cells [i, j]"
     if name == "no_fly":
-        return tuple(_cell(name, c) for c in value)
+        return tuple(
+            as_cell(c, name, ScenarioError) for c in as_list(value, name, cells, ScenarioError)
+        )
     if name == "start" and not isinstance(value, str):
-        return tuple(_cell(name, c) for c in value)
+        what = f"'bs', 'random' or {cells}, one per UAV"
+        return tuple(
+            as_cell(c, name, ScenarioError) for c in as_list(value, name, what, ScenarioError)
+        )
     if name == "weights" and value is not None:
-        try:
-            return tuple(float(w) for w in value)
-        except (TypeError, ValueError):
-            raise ScenarioError(name, "must be a list of non-negative numbers") from None
+        what = "a list of non-negative numbers, one per device"
+        return tuple(
+            as_float(w, name, lo=0.0, error=ScenarioError)
+            for w in as_list(value, name, what, ScenarioError)
+        )
     return value
 
 
-def _cell(name: str, c) -> tuple[int, int]:
-    try:
-        i, j = c
-        if int(i) != i or int(j) != j:
-            raise ValueError
-        return int(i), int(j)
-    except (TypeError, ValueError):
-        raise ScenarioError(name, f"{c!r} is not a cell [i, j] of two integers") from None
-
-
 def _require_int(s, name, lo, hi, hi_name=None):
-    v = getattr(s, name)
-    if isinstance(v, bool) or not isinstance(v, int):
-        if isinstance(v, float) and v.is_integer():
-            v = int(v)
-            object.__setattr__(s, name, v)
-        else:
-            raise ScenarioError(name, f"got {v!r}; must be an integer in [{lo}, {hi_name or hi}]")
+    bound = f"{hi_name} = {hi}" if hi_name else str(hi)
+    try:
+        v = as_int(getattr(s, name), name, error=ScenarioError)  # refuses inf, 1e400, 2.5, "3"
+    except ScenarioError:
+        got = getattr(s, name)
+        raise ScenarioError(name, f"got {got!r}; must be an integer in [{lo}, {bound}]") from None
+    object.__setattr__(s, name, v)
     if not lo <= v <= hi:
-        bound = f"{hi_name} = {hi}" if hi_name else str(hi)
         raise ScenarioError(name, f"got {v}; allowed range [{lo}, {bound}]")
 
 
 def _require_finite(s, name, lo=None):
-    v = getattr(s, name)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(name, f"got {v!r}; must be a finite number")
-    if lo is not None and v < lo:
-        raise ScenarioError(name, f"got {v}; must be >= {lo}")
-    object.__setattr__(s, name, float(v))
+    object.__setattr__(s, name, as_float(getattr(s, name), name, lo=lo, error=ScenarioError))
 
 
 def _require_pos(s, name):

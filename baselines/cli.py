@@ -6,7 +6,7 @@ import argparse
 import math
 import sys
 
-from aoi_opt.cli import Command, positive_int, print_json
+from aoi_opt.cli import Command, check_not_an_input, output_path, positive_int, print_json
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
 
@@ -44,7 +44,10 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=positive_int, default=1, help="HiGHS threads (default 1)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument(
-        "--plan-out", metavar="FILE", help="write the plan found (if any) as a plan file"
+        "--plan-out",
+        metavar="FILE",
+        type=output_path,
+        help="write the plan found (if any) as a plan file",
     )
 
 
@@ -53,6 +56,8 @@ def _fmt(x) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.plan_out:
+        check_not_an_input(args.plan_out, "--plan-out", args.instance)
     instance = Instance.load(args.instance)
     if args.plan_out and args.method in ("lp", "bound"):
         raise AoiOptError(f"--plan-out: method {args.method} proves a bound and has no plan")

@@ -42,6 +42,7 @@ from scipy.optimize import linear_sum_assignment
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
 from aoi_opt.policy import BasePolicy
+from aoi_opt.validate import as_int
 
 from ._rollout import PlannerMixin
 from .graph_planner import shortest_path_moves
@@ -89,9 +90,7 @@ class GreedyPlanner(PlannerMixin, BasePolicy):
     def __init__(self, instance: Instance, lookahead: int = 6):
         if not isinstance(instance, Instance):
             raise AoiOptError("GreedyPlanner needs an Instance")
-        if int(lookahead) != lookahead or lookahead < 1:
-            raise AoiOptError(f"lookahead must be an integer >= 1, got {lookahead!r}")
-        self.lookahead = int(lookahead)
+        self.lookahead = as_int(lookahead, "lookahead", lo=1)
         self._build(instance)
 
     def _build(self, instance: Instance) -> None:
@@ -100,7 +99,9 @@ class GreedyPlanner(PlannerMixin, BasePolicy):
         self.coef = s.zeta / s.devices
         self.weights = instance.cluster_weights
         self.power = instance.service_power
-        self.table = self.coef * lookahead_power(instance, self.lookahead)  # (L, n_cells, C)
+        # No frame looks further than the horizon, so neither does the table (nor its memory).
+        depth = min(self.lookahead, s.horizon)
+        self.table = self.coef * lookahead_power(instance, depth)  # (L, n_cells, C)
 
     def reset(self, sim, batch, rng):
         if sim.instance is not self.instance and sim.instance.digest != self.instance.digest:

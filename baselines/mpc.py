@@ -36,6 +36,7 @@ from aoi_opt.milp import solve_milp
 from aoi_opt.plan import Plan
 from aoi_opt.policy import BasePolicy
 from aoi_opt.simulator import SwarmState
+from aoi_opt.validate import as_float, as_int
 
 from .greedy import GreedyPlanner
 
@@ -76,20 +77,16 @@ class RecedingHorizon(BasePolicy):
     ):
         if not isinstance(instance, Instance):
             raise AoiOptError("RecedingHorizon needs an Instance")
-        if int(window) != window or window < 1:
-            raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
-        if int(replan_every) != replan_every or not 1 <= replan_every <= window:
-            raise AoiOptError(
-                f"replan_every: got {replan_every!r}; must be an integer in [1, window = {window}]"
-            )
-        if time_limit is not None and not time_limit > 0:
-            raise AoiOptError(f"time_limit: got {time_limit!r}; must be > 0 seconds or None")
+        window = as_int(window, "window", lo=1)
+        replan_every = as_int(replan_every, "replan_every", lo=1, hi=window)
+        if time_limit is not None:
+            time_limit = as_float(time_limit, "time_limit", lo=0.0, lo_open=True)
         self.instance = instance
-        self.window = int(window)
-        self.replan_every = int(replan_every)
+        self.window = window
+        self.replan_every = replan_every
         self.time_limit = time_limit
-        self.rel_gap = float(rel_gap)
-        self.threads = int(threads)
+        self.rel_gap = as_float(rel_gap, "rel_gap", lo=0.0, hi=1.0)
+        self.threads = as_int(threads, "threads", lo=1, hi=1024)
         self.warm_start = bool(warm_start)
         self.solves = 0
         self.failed_solves = 0

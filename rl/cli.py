@@ -30,6 +30,7 @@ from aoi_opt.cli import (
     add_instance_arguments,
     instance_from_args,
     nonnegative_int,
+    output_path,
     positive_int,
     print_json,
 )
@@ -119,7 +120,11 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         help=f"{docs['checkpoint_every']} (default: {d.checkpoint_every})",
     )
     g.add_argument(
-        "--out", default=None, metavar="DIR", help="run folder (default: runs/SCHEME-uU-seedS)"
+        "--out",
+        default=None,
+        metavar="DIR",
+        type=output_path,
+        help="run folder (default: runs/SCHEME-uU-seedS)",
     )
     g.add_argument(
         "--resume",

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from aoi_opt.cli import Command, positive_int
+from aoi_opt.cli import Command, output_path, positive_int
 from aoi_opt.errors import AoiOptError
 
 from .base import STUDY_MODULES, StudyOptions, run_study
@@ -63,7 +63,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--jobs", type=positive_int, metavar="J", help="parallel cells (default: every core)"
     )
-    p.add_argument("--out", metavar="DIR", help="output folder (default: runs/NAME)")
+    p.add_argument(
+        "--out", metavar="DIR", type=output_path, help="output folder (default: runs/NAME)"
+    )
     p.add_argument(
         "--report-only", action="store_true", help="run no cell; report on the finished ones"
     )
