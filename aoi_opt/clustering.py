@@ -59,10 +59,13 @@ def balanced_clusters(
 
 
 def _kmeans_pp(points: np.ndarray, k: int, rng: np.random.Generator) -> np.ndarray:
+    # The distance to the nearest centre so far is kept and lowered by each new centre:
+    # O(D k) work and O(D) memory, not O(D k^2) and a D x k array per step (same draws).
     centres = [points[rng.integers(len(points))]]
+    d2 = ((points - centres[0]) ** 2).sum(-1)
     for _ in range(1, k):
-        d2 = np.min(((points[:, None, :] - np.array(centres)[None]) ** 2).sum(-1), axis=1)
         total = d2.sum()
         idx = rng.choice(len(points), p=d2 / total) if total > 0 else rng.integers(len(points))
         centres.append(points[idx])
+        np.minimum(d2, ((points - points[idx]) ** 2).sum(-1), out=d2)
     return np.array(centres)

@@ -29,6 +29,7 @@ from .clustering import balanced_clusters
 from .errors import InstanceFileError, ScenarioError
 from .geometry import Grid
 from .io import integer_array, read_versioned_json, write_json_atomic
+from .resources import require_instance_memory
 from .scenario import Scenario
 
 __all__ = ["Instance", "make_instance", "INSTANCE_FORMAT", "INSTANCE_VERSION"]
@@ -61,6 +62,7 @@ class Instance:
 
     def __post_init__(self):
         s = self.scenario
+        require_instance_memory(s, clustering=False)
         devices = np.asarray(self.devices, dtype=float)
         labels = _indices(self.cluster_of_device, "cluster_of_device")
         starts = _indices(self.start_cells, "start_cells").reshape(-1, 2)
@@ -215,6 +217,7 @@ def make_instance(scenario: Scenario | None = None, seed: int = 0) -> Instance:
     ``numpy.random.SeedSequence(seed)``, so changing the start rule leaves the devices alone.
     """
     s = scenario if scenario is not None else Scenario()
+    require_instance_memory(s)  # refuse a size that cannot fit, before drawing anything
     dev_ss, clu_ss, start_ss = np.random.SeedSequence(seed).spawn(3)
     half = np.array([s.grid_x, s.grid_y]) * s.cell_side / 2
     devices = np.random.default_rng(dev_ss).uniform(-half, half, size=(s.devices, 2))

@@ -18,6 +18,7 @@ from scipy import stats
 
 from .instance import Instance
 from .plan import Plan
+from .resources import require_memory
 from .simulator import StepResult, SwarmSimulator, SwarmState
 
 __all__ = [
@@ -152,6 +153,14 @@ def evaluate_policy(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    s = instance.scenario
+    # Per-episode scores (3 float arrays of N) and one batch's state and temporaries.
+    batch = min(batch_size, episodes)
+    require_memory(
+        8 * (3 * episodes + 16 * batch * (s.n_clusters + 5 * s.uavs)),
+        f"scoring {episodes} episodes in batches of {batch}",
+        "the episodes or the batch size",
+    )
     rng = np.random.default_rng(seed)
     sim = SwarmSimulator(instance)
     horizon = sim.horizon

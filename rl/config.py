@@ -34,9 +34,23 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from aoi_opt.validate import as_float, as_int, as_list
+
 from .errors import RLConfigError
 
 __all__ = ["DQNConfig", "TrainConfig", "SCHEMES"]
+
+# Upper bounds, so that a setting can never ask for more memory than a machine holds (each
+# with the memory it implies): hidden layers of at most 4 096 units (a 4 096 x 4 096 layer is
+# 64 MiB of float32 weights with Adam's moments), at most 16 of them; a replay of at most
+# 10^7 frames per learner (a few GiB at the paper's observation sizes); at most 10^5
+# parallel episodes; a C-RL joint action space of at most 2^22 (its output layer, 2^22 x 64
+# float32 weights with Adam's moments, is 3 GiB).
+MAX_WIDTH = 4096
+MAX_LAYERS = 16
+MAX_REPLAY = 10**7
+MAX_ENVS = 10**5
+MAX_JOINT_ACTIONS = 1 << 22
 
 #: The four learning schemes of the paper (Section III-B), by CLI name.
 SCHEMES: tuple[str, ...] = ("c-rl", "co-marl", "pco-marl", "d-marl")
@@ -99,22 +113,29 @@ class DQNConfig(_Config):
     )
 
     def __post_init__(self):
-        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
-        if not self.hidden or min(self.hidden) < 1:
-            raise RLConfigError("hidden", f"need one or more widths >= 1, got {self.hidden}")
+        widths = as_list(self.hidden, "hidden", "a list of layer widths", RLConfigError)
+        if not 1 <= len(widths) <= MAX_LAYERS:
+            raise RLConfigError("hidden", f"need 1 to {MAX_LAYERS} widths, got {len(widths)}")
+        hidden = tuple(as_int(h, "hidden", 1, MAX_WIDTH, RLConfigError) for h in widths)
+        object.__setattr__(self, "hidden", hidden)
         _positive(self, "lr", "reward_scale", "huber_delta", "updates_per_frame", "centering_rate")
-        if not 0.0 <= self.gamma < 1.0:
+        gamma = as_float(self.gamma, "gamma", 0.0, 1.0, error=RLConfigError)
+        if gamma == 1.0:
             raise RLConfigError("gamma", f"must lie in [0, 1), got {self.gamma}")
+        object.__setattr__(self, "gamma", gamma)
         _choice(self, "loss", ("mse", "huber"))
         _choice(self, "target_update", ("hard", "soft"))
-        _int_at_least(self, "replay_size", 1)
-        _int_at_least(self, "batch_size", 1)
+        _int_at_least(self, "replay_size", 1, MAX_REPLAY)
+        _int_at_least(self, "batch_size", 1, MAX_REPLAY)
         _int_at_least(self, "learning_starts", 1)
         _int_at_least(self, "target_period", 1)
         for name in ("eps_start", "eps_end", "eps_decay", "tau"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise RLConfigError(name, f"must lie in [0, 1], got {v}")
+            object.__setattr__(
+                self, name, as_float(getattr(self, name), name, 0.0, 1.0, error=RLConfigError)
+            )
+        for name in ("double", "reward_centering", "bootstrap_at_horizon"):
+            if not isinstance(getattr(self, name), bool):
+                raise RLConfigError(name, f"must be true or false, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -140,28 +161,28 @@ class TrainConfig(_Config):
     def __post_init__(self):
         _choice(self, "scheme", SCHEMES)
         _int_at_least(self, "episodes", 1)
-        _int_at_least(self, "envs", 1)
+        _int_at_least(self, "envs", 1, MAX_ENVS)
         _int_at_least(self, "eval_episodes", 1)
-        _int_at_least(self, "threads", 1)
-        _int_at_least(self, "max_joint_actions", 1)
+        _int_at_least(self, "threads", 1, 1024)
+        _int_at_least(self, "max_joint_actions", 1, MAX_JOINT_ACTIONS)
         for name in ("eval_every", "checkpoint_every", "seed", "eval_seed"):
             _int_at_least(self, name, 0)
 
 
 def _positive(cfg, *names):
     for name in names:
-        v = getattr(cfg, name)
-        if not v > 0:
-            raise RLConfigError(name, f"must be > 0, got {v}")
+        value = as_float(getattr(cfg, name), name, lo=0.0, lo_open=True, error=RLConfigError)
+        object.__setattr__(cfg, name, value)
 
 
 def _choice(cfg, name, allowed):
     v = getattr(cfg, name)
-    if v not in allowed:
+    if not isinstance(v, str) or v not in allowed:
         raise RLConfigError(name, f"got {v!r}; allowed: {', '.join(allowed)}")
 
 
-def _int_at_least(cfg, name, lo):
+def _int_at_least(cfg, name, lo, hi=None):
     v = getattr(cfg, name)
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise RLConfigError(name, f"must be an integer >= {lo}, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        bound = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
+        raise RLConfigError(name, f"must be {bound}, got {v!r}")

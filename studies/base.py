@@ -22,6 +22,7 @@ import dataclasses
 import importlib
 import sys
 import time
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -29,6 +30,7 @@ from typing import Any, ClassVar
 from aoi_opt import __version__
 from aoi_opt.errors import AoiOptError
 from aoi_opt.io import atomic_write_bytes, write_json_atomic
+from aoi_opt.validate import as_float, as_int, as_list
 
 from .cells import Cell, jsonable
 from .outputs import write_cells_csv, write_cells_json
@@ -112,13 +114,10 @@ class Budget:
                     f"--budget {name}: unknown budget field; allowed: {', '.join(sorted(names))}"
                 )
             values[name] = value
+        hints = typing.get_type_hints(cls)
         for name, value in list(values.items()):
-            if isinstance(value, list):
-                values[name] = tuple(value)
-        try:
-            budget = cls(**values)
-        except TypeError as exc:
-            raise AoiOptError(f"budget: {exc}") from None
+            values[name] = _typed(name, value, hints[name])
+        budget = cls(**values)
         budget.validate()
         return budget
 
@@ -134,13 +133,26 @@ class Budget:
         return params
 
     def validate(self) -> None:
-        """Raise :class:`AoiOptError` naming a bad field (subclasses extend this)."""
+        """Raise :class:`AoiOptError` naming a bad field (subclasses extend this).
+
+        Every field is checked against its annotation (:func:`_typed`), and the learners'
+        settings (``episodes``, ``envs``, ``dqn``) against :mod:`rl.config`, so a bad value is
+        refused here, before any cell starts, not found failing in every cell.
+        """
+        hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("seeds", "episodes", "eval_episodes", "envs", "repeats") and (
-                isinstance(v, bool) or not isinstance(v, int) or v < 1
-            ):
-                raise AoiOptError(f"budget {f.name}: got {v!r}; must be an integer >= 1")
+            _typed(f.name, getattr(self, f.name), hints[f.name])
+        if hasattr(self, "dqn") and hasattr(self, "episodes"):
+            from rl.config import DQNConfig, TrainConfig
+
+            try:
+                DQNConfig.from_dict(dict(self.dqn))
+            except AoiOptError as exc:
+                raise AoiOptError(f"budget dqn: {exc}") from None
+            try:
+                TrainConfig(episodes=self.episodes, envs=getattr(self, "envs", 1))
+            except AoiOptError as exc:
+                raise AoiOptError(f"budget: {exc}") from None
 
     def to_dict(self) -> dict[str, Any]:
         return jsonable(dataclasses.asdict(self))
@@ -154,6 +166,47 @@ class Budget:
         if getattr(self, "dqn", None):
             parts.append("DQN " + ", ".join(f"{k}={v}" for k, v in self.dqn.items()))
         return ", ".join(parts)
+
+
+#: Integer budget fields (or their entries) that count something and so must be >= 1; every
+#: other integer (seeds of instances, say) must be >= 0, and every float finite and > 0.
+_AT_LEAST_ONE = frozenset(
+    {"seeds", "episodes", "eval_episodes", "envs", "repeats", "uavs", "horizons", "horizon",
+     "crl_uavs"}
+)  # fmt: skip
+
+
+def _typed(name: str, value: Any, hint: Any) -> Any:
+    """``value`` checked against budget field ``name``'s annotation ``hint``, lists as tuples.
+
+    Raises
+    ------
+    AoiOptError
+        ``budget NAME: got ...; must be ...``, naming the field and what it allows.
+    """
+    field_name = f"budget {name}"
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (item, *_rest) = typing.get_args(hint)
+        entries = as_list(value, field_name, f"a list of {getattr(item, '__name__', item)}")
+        return tuple(_typed(name, v, item) for v in entries)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise AoiOptError(f"{field_name}: got {value!r}; must be true or false")
+        return value
+    if hint is int:
+        return as_int(value, field_name, lo=1 if name in _AT_LEAST_ONE else 0)
+    if hint is float:
+        return as_float(value, field_name, lo=0.0, lo_open=True)
+    if hint is str:
+        if not isinstance(value, str):
+            raise AoiOptError(f"{field_name}: got {value!r}; must be text")
+        return value
+    if hint is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise AoiOptError(f"{field_name}: got {value!r}; must be a JSON object")
+        return value
+    return value
 
 
 @dataclass
