@@ -88,5 +88,7 @@ def integer_array(value, name: str) -> np.ndarray:
             raise ValueError(f"{name} must hold integers") from None
         if not np.all(np.isfinite(as_float)) or np.any(as_float != np.round(as_float)):
             raise ValueError(f"{name} must hold whole numbers, got a fractional value")
+        if np.any(np.abs(as_float) >= 2.0**63):
+            raise ValueError(f"{name} must hold integers of at most 63 bits")
         arr = as_float
     return arr.astype(np.int64)

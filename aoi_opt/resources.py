@@ -6,8 +6,9 @@ a size first calls :func:`require_memory` with its estimate, which raises
 :class:`ResourceError` (one CLI line, exit 2) naming the estimate, the limit and the field to
 lower, instead of swapping for minutes and being killed.
 
-The limit is half of this machine's physical memory, or ``AOI_OPT_MEMORY_LIMIT`` (bytes, or
-with a suffix: ``512M``, ``8G``) when that is set.
+The limit is ``AOI_OPT_MEMORY_LIMIT`` (bytes, or with a suffix: ``512M``, ``8G``) when that
+is set, else the memory available now (``MemAvailable`` of ``/proc/meminfo``; half of the
+physical memory where that cannot be read).
 """
 
 from __future__ import annotations
@@ -61,6 +62,13 @@ def memory_limit() -> int:
             raise AoiOptError(f"{MEMORY_ENV}: got {text!r}; must be > 0")
         return int(value)
     try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
     except (ValueError, OSError, AttributeError):  # pragma: no cover (no sysconf)
         return 8 << 30
@@ -86,7 +94,7 @@ def require_memory(nbytes: float, what: str, lower: str) -> None:
     if nbytes > limit:
         raise ResourceError(
             f"{what} would need about {format_bytes(nbytes)} of memory (estimate), over the"
-            f" limit of {format_bytes(limit)} (half of this machine's memory, or {MEMORY_ENV});"
+            f" limit of {format_bytes(limit)} (the memory available, or {MEMORY_ENV});"
             f" lower {lower}"
         )
 

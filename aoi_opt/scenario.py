@@ -200,7 +200,7 @@ class Scenario:
             data = tomllib.loads(path.read_text())
         except OSError as exc:
             raise ScenarioError("scenario", f"cannot read {path}: {exc.strerror}") from None
-        except tomllib.TOMLDecodeError as exc:
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ScenarioError("scenario", f"{path} is not valid TOML: {exc}") from None
         if not data:
             raise ScenarioError(
