@@ -7,7 +7,6 @@ east is ``+i``. Cells are numbered ``flat = i * grid_y + j``.
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable
 
 import numpy as np
@@ -100,16 +99,17 @@ class Grid:
 
     def is_connected(self) -> bool:
         """Whether every allowed cell can reach every other one through allowed cells."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
         free = np.flatnonzero(self.allowed)
         if free.size == 0:
             return False
-        seen = np.zeros(self.n_cells, dtype=bool)
-        seen[free[0]] = True
-        queue = deque([int(free[0])])
-        while queue:
-            c = queue.popleft()
-            for n in self.next_cell[c][self.legal[c]]:
-                if not seen[n]:
-                    seen[n] = True
-                    queue.append(int(n))
-        return bool(seen[free].all())
+        # Vectorised over every legal move (a million cells take a fraction of a second).
+        # Only moves out of allowed cells: a no-fly cell must not join two free regions.
+        moves = self.legal & self.allowed[:, None]
+        src = np.repeat(np.arange(self.n_cells), moves.shape[1])[moves.ravel()]
+        dst = self.next_cell[moves]
+        edges = coo_matrix((np.ones(src.size, dtype=np.int8), (src, dst)), (self.n_cells,) * 2)
+        _, label = connected_components(edges, directed=False)
+        return bool(np.all(label[free] == label[free[0]]))
