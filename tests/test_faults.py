@@ -110,11 +110,17 @@ from fault_tasks import fault_task  # noqa: F401 (importable here as in the work
 from studies.cells import Cell
 from studies.runner import LocalExecutor, run_cells
 cells = [Cell(**c) for c in {cells!r}]
-run_cells(cells, {out!r}, LocalExecutor(jobs=2), progress=False, log=lambda s: None)
+try:
+    run_cells(cells, {out!r}, LocalExecutor(jobs=2), progress=False, log=lambda s: None)
+except KeyboardInterrupt:
+    sys.exit(130)
 """
 
 
-def test_kill_9_of_the_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_path):
+@pytest.mark.parametrize("stop", ["kill -9", "Ctrl-C"])
+def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_path, stop):
+    """kill -9 of the driver, or Ctrl-C (SIGINT to its whole process group, as a terminal
+    sends it), while two workers run hanging cells and one cell has finished."""
     out = tmp_path / "out"
     hold = tmp_path / "hold"
     hold.touch()  # cells 1 and 2 hang while it exists
@@ -124,14 +130,18 @@ def test_kill_9_of_the_driver_loses_no_finished_cell_and_leaves_nothing_running(
         cells=[{"study": c.study, "key": c.key, "task": c.task, "config": c.config} for c in cells],
         out=str(out),
     )
-    driver = subprocess.Popen([sys.executable, "-c", script])
+    driver = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
     try:
         _wait_until(lambda: read_record(out / "cells" / cells[0].filename, cells[0]) is not None)
         _wait_until(lambda: len(list((tmp_path / "pids").iterdir())) == 3)
         spawned = _children(driver.pid)
         assert len(spawned) >= 2  # the two workers, each running a hanging cell
-        driver.send_signal(signal.SIGKILL)
-        driver.wait()
+        if stop == "kill -9":
+            driver.send_signal(signal.SIGKILL)
+            assert driver.wait() == -signal.SIGKILL
+        else:
+            os.killpg(driver.pid, signal.SIGINT)
+            assert driver.wait(timeout=20) == 130
         _wait_until(lambda: not [p for p in spawned if _alive(p)], timeout=10)
         assert not [p for p in _worker_pids(tmp_path) if _alive(p)]
     finally:
