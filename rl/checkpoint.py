@@ -88,9 +88,46 @@ def load_checkpoint(path: str | Path, with_replay: bool = True) -> dict:
     ]
     if missing:
         raise CheckpointError(f"{path}: missing field(s) {', '.join(missing)}")
+    problem = _part_problem(data, with_replay)
+    if problem:
+        raise CheckpointError(f"{path}: {problem}")
     if not with_replay:
         data["replay"] = None
     return data
+
+
+#: The keys each part of a checkpoint must hold (a resumable one; a policy file has no replay).
+_PARTS = {
+    "learner": ("online", "target", "optimizer", "updates"),
+    "rng": ("numpy", "torch", "torch_init"),
+    "progress": ("episodes_done", "frames", "update_credit", "reward_mean", "recent_aoi"),
+    "replay": ("obs", "next_obs", "action", "reward", "next_legal", "done", "pos", "size"),
+}
+
+
+def _part_problem(data: dict, with_replay: bool) -> str | None:
+    """What is missing or malformed in a checkpoint's parts, or None."""
+    for name in ("train_config", "dqn_config", "instance"):
+        if not isinstance(data[name], dict):
+            return f"part {name!r} is not a mapping"
+    for part, keys in _PARTS.items():
+        value = data.get(part)
+        if part == "replay" and (value is None or not with_replay):
+            continue
+        if part in ("rng", "progress") and value is None and not with_replay:
+            continue
+        if not isinstance(value, dict):
+            return f"part {part!r} is missing or not a mapping"
+        absent = [k for k in keys if k not in value]
+        if absent:
+            return f"part {part!r} lacks {', '.join(absent)}"
+    learner = data["learner"]
+    for net in ("online", "target"):
+        if not isinstance(learner[net], dict) or not all(
+            isinstance(v, torch.Tensor) for v in learner[net].values()
+        ):
+            return f"part 'learner.{net}' is not a set of weight tensors"
+    return None
 
 
 def instance_from_dict(data: dict) -> Instance:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-__all__ = ["Replay", "Batch"]
+__all__ = ["Replay", "Batch", "replay_bytes"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,16 @@ class Batch:
     def next_obs(self) -> torch.Tensor:
         """Next states ``(G, N, R)`` (a view)."""
         return self.observations[:, self.size :]
+
+
+def replay_bytes(
+    capacity: int, groups: int, raw_dim: int, controlled: int = 1, obs_itemsize: int = 2
+) -> int:
+    """Bytes a :class:`Replay` of these sizes allocates: per slot and learner a state and a
+    next state (``2 R`` integers), an int64 action, a float32 reward and ``5 K`` legal flags,
+    plus one done flag per slot."""
+    per_slot = groups * (2 * raw_dim * obs_itemsize + 8 + 4 + 5 * controlled) + 1
+    return int(capacity) * per_slot
 
 
 class Replay:

@@ -56,6 +56,7 @@ import torch
 from aoi_opt.instance import Instance
 from aoi_opt.io import atomic_write_bytes, write_json_atomic
 from aoi_opt.policy import PolicyScore, evaluate_policy
+from aoi_opt.resources import require_memory
 from aoi_opt.simulator import SwarmSimulator
 
 from .checkpoint import (
@@ -69,7 +70,7 @@ from .config import DQNConfig, TrainConfig
 from .dqn import DQNLearner
 from .errors import CheckpointError, RLConfigError
 from .policy import LearnedPolicy
-from .replay import Replay
+from .replay import Replay, replay_bytes
 from .schemes import make_scheme
 
 __all__ = ["Trainer", "TrainResult", "SeedResult", "METRIC_FIELDS", "seed_folder"]
@@ -218,6 +219,13 @@ class Trainer:
         ).to(self.device)
         s = self.scheme
         self.groups = s.groups  # networks of one seed
+        itemsize = torch.empty((), dtype=s.obs_dtype).element_size()
+        need = replay_bytes(self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, itemsize)
+        require_memory(
+            need,
+            f"the replay of {n} seed(s) x {s.groups} learner(s)",
+            "replay_size or the number of seeds",
+        )
         self.learner = DQNLearner(
             n * s.groups,
             s.in_dim,

@@ -188,3 +188,50 @@ def test_training_on_cuda_follows_the_cpu_run(scheme, inst, tmp_path):
     assert torch.equal(first, cpu.replay.action[:, :60])
     # A GPU checkpoint loads on the CPU.
     assert Trainer.resume(tmp_path / "g", device="cpu").episodes_done == 24
+
+
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda c: c.pop("progress"),
+        lambda c: c["learner"].pop("optimizer"),
+        lambda c: c["learner"].update(online={"weight0": [1, 2]}),
+        lambda c: c.update(rng=7),
+        lambda c: c["replay"].pop("next_obs"),
+    ],
+)
+def test_a_checkpoint_with_a_missing_or_malformed_part_is_one_error(damage, inst, tmp_path):
+    from rl.checkpoint import save_checkpoint
+
+    out = tmp_path / "run"
+    tr = Trainer(inst, _cfg("pco-marl", out_dir=str(out)), DQN)
+    tr.train(progress=False, evaluate=False, stop_after=8)
+    ckpt = load_checkpoint(out / CHECKPOINT_NAME)
+    ckpt.pop("format"), ckpt.pop("version")
+    damage(ckpt)
+    save_checkpoint(tmp_path / "bad.pt", ckpt)
+    with pytest.raises(CheckpointError):
+        Trainer.resume(tmp_path / "bad.pt")
+
+
+def test_a_resume_clears_stale_temp_files_and_torn_metric_lines(inst, tmp_path):
+    out = tmp_path / "run"
+    Trainer(inst, _cfg("pco-marl", out_dir=str(out)), DQN).train(
+        progress=False, evaluate=False, stop_after=8
+    )
+    (out / ".checkpoint.pt.abc123.tmp").write_bytes(b"half a checkpoint")
+    with (out / "metrics.csv").open("a") as fh:
+        fh.write("9999,12")  # a line torn by a kill
+    resumed = Trainer.resume(out)
+    resumed.train(progress=False, evaluate=False)
+    assert not list(out.glob(".*.tmp"))
+    lines = (out / "metrics.csv").read_text().splitlines()
+    assert [int(x.split(",")[0]) for x in lines[1:]] == [4, 8, 12, 16, 20, 24]
+
+
+def test_a_replay_over_the_memory_limit_is_refused_up_front(inst, monkeypatch):
+    from aoi_opt.resources import ResourceError
+
+    monkeypatch.setenv("AOI_OPT_MEMORY_LIMIT", "1M")
+    with pytest.raises(ResourceError, match="replay"):
+        Trainer(inst, _cfg("pco-marl"), DQN.replace(replay_size=100_000))
