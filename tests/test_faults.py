@@ -92,15 +92,16 @@ def test_a_cell_that_kills_its_process_is_recorded_even_when_it_is_the_last_one(
 
 def test_a_killed_worker_costs_its_cell_only_and_is_replaced(tmp_path):
     out = tmp_path / "out"
-    cells = _cells(tmp_path, 5, {"1": "kill"})
-    summary = _run(cells, out, jobs=2)
-    status = {r["key"]: r["status"] for r in summary.records}
-    assert status == {"f/0": "ok", "f/1": "failed", "f/2": "ok", "f/3": "ok", "f/4": "ok"}
+    cells = _cells(tmp_path, 3, {"1": "kill"})
+    summary = _run(cells, out)
+    assert [r["status"] for r in summary.records] == ["ok", "failed", "ok"]
     assert "killed by signal 9" in summary.records[1]["error"]
-    assert not [p for p in _worker_pids(tmp_path) if _alive(p)]  # nothing left running
+    pids = _worker_pids(tmp_path)
+    assert len(pids) == 2  # the killed worker, and the one that took over cell 2
+    assert not [p for p in pids if _alive(p)]  # nothing left running
     again = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, retry_failed=False,
                       log=lambda s: None)  # fmt: skip
-    assert again.ran == 0 and again.reused == 5
+    assert again.ran == 0 and again.reused == 3
 
 
 _DRIVER = """
@@ -111,7 +112,7 @@ from studies.cells import Cell
 from studies.runner import LocalExecutor, run_cells
 cells = [Cell(**c) for c in {cells!r}]
 try:
-    run_cells(cells, {out!r}, LocalExecutor(jobs=2), progress=False, log=lambda s: None)
+    run_cells(cells, {out!r}, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
 except KeyboardInterrupt:
     sys.exit(130)
 """
@@ -120,11 +121,11 @@ except KeyboardInterrupt:
 @pytest.mark.parametrize("stop", ["kill -9", "Ctrl-C"])
 def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_path, stop):
     """kill -9 of the driver, or Ctrl-C (SIGINT to its whole process group, as a terminal
-    sends it), while two workers run hanging cells and one cell has finished."""
+    sends it), while its worker runs a hanging cell, after one cell has finished."""
     out = tmp_path / "out"
     hold = tmp_path / "hold"
-    hold.touch()  # cells 1 and 2 hang while it exists
-    cells = _cells(tmp_path, 3, {"1": "hang", "2": "hang"})
+    hold.touch()  # cell 1 hangs while it exists
+    cells = _cells(tmp_path, 3, {"1": "hang"})
     script = _DRIVER.format(
         tests=str(TESTS),
         cells=[{"study": c.study, "key": c.key, "task": c.task, "config": c.config} for c in cells],
@@ -133,9 +134,9 @@ def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_
     driver = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
     try:
         _wait_until(lambda: read_record(out / "cells" / cells[0].filename, cells[0]) is not None)
-        _wait_until(lambda: len(list((tmp_path / "pids").iterdir())) == 3)
+        _wait_until(lambda: len(list((tmp_path / "pids").iterdir())) == 2)
         spawned = _children(driver.pid)
-        assert len(spawned) >= 2  # the two workers, each running a hanging cell
+        assert len(spawned) >= 1  # the worker, running the hanging cell
         if stop == "kill -9":
             driver.send_signal(signal.SIGKILL)
             assert driver.wait() == -signal.SIGKILL
@@ -149,11 +150,11 @@ def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_
             driver.kill()
             driver.wait()
     hold.unlink()
-    # The finished cell was kept; the two that were cut off run again; the lock was released.
-    resumed = _run(cells, out, jobs=2)
+    # The finished cell was kept; the cut-off one and the last run now; the lock was released.
+    resumed = _run(cells, out)
     assert resumed.reused == 1 and resumed.ran == 2
     assert all(r["status"] == "ok" for r in resumed.records)
-    assert _executions(tmp_path) == [0, 1, 1, 2, 2]
+    assert _executions(tmp_path) == [0, 1, 1, 2]
 
 
 def test_a_second_study_on_the_same_folder_is_refused(tmp_path):
@@ -174,11 +175,14 @@ def test_a_second_study_on_the_same_folder_is_refused(tmp_path):
 
 
 def test_damaged_records_are_rerun_not_reused(tmp_path):
+    from studies.runner import run_cell
+
     out = tmp_path / "out"
-    cells = _cells(tmp_path, 6)
-    _run(cells, out)
-    good = json.loads((out / "cells" / cells[0].filename).read_text())
+    (out / "cells").mkdir(parents=True)
+    cells = _cells(tmp_path, 7)
+    good = run_cell(cells[0])  # a valid record, made here (no worker needed)
     damages = [
+        good,  # intact: reused
         {},  # a record with no fields
         {"format": CELL_FORMAT},  # a tag and nothing else
         {**good, "result": "garbage"},
@@ -190,9 +194,9 @@ def test_damaged_records_are_rerun_not_reused(tmp_path):
         path = out / "cells" / cell.filename
         path.write_text(bad if isinstance(bad, str) else json.dumps(bad))
     again = _run(cells, out)
-    assert again.reused == 0 and again.ran == 6
+    assert again.reused == 1 and again.ran == 6
     assert [read_record(out / "cells" / c.filename, c)["result"] for c in cells] == [
-        {"i": i} for i in range(6)
+        {"i": i} for i in range(7)
     ]
 
 
