@@ -84,6 +84,16 @@ class _SweepBudget(Budget):
             raise AoiOptError(
                 "budget mpc_options: must be a JSON object of RecedingHorizon options"
             )
+        if self.mpc_options:  # built once here, so a bad option fails now, not in every cell
+            from aoi_opt.instance import make_instance
+
+            from .tasks import make_study_policy
+
+            tiny = make_instance(Scenario.preset("tiny"), seed=0)
+            try:
+                make_study_policy("mpc", tiny, **self.mpc_options)
+            except (AoiOptError, TypeError) as exc:  # TypeError: an unknown option
+                raise AoiOptError(f"budget mpc_options: {exc}") from None
 
 
 @dataclass(frozen=True)

@@ -175,21 +175,23 @@ def test_any_budget_value_is_refused_before_any_cell_in_one_line(capsys, tmp_pat
 
 
 @pytest.mark.parametrize(
-    "budget, needle",
+    "study, budget, needle",
     [
-        ("dqn=5", "budget dqn: got 5; must be a JSON object"),
-        ('dqn={"lr": -1}', "budget dqn: setting 'lr'"),
-        ('dqn={"nope": 1}', "budget dqn: setting 'nope': unknown setting"),
-        ('dqn={"hidden": [100000]}', "setting 'hidden'"),
-        ("instance_seeds=[-1]", "budget instance_seeds: got -1; must be an integer >= 0"),
-        ("milp_time_limit=-5", "budget milp_time_limit: got -5; must be a finite number > 0"),
-        ("uavs=3", "budget uavs: got 3; must be a list"),
-        ("seeds=1e400", "budget seeds: got inf"),
-        ("episodes=0", "budget episodes: got 0"),
+        ("optimality-gap", "dqn=5", "budget dqn: got 5; must be a JSON object"),
+        ("optimality-gap", 'dqn={"lr": -1}', "budget dqn: setting 'lr'"),
+        ("optimality-gap", 'dqn={"nope": 1}', "budget dqn: setting 'nope': unknown setting"),
+        ("optimality-gap", 'dqn={"hidden": [100000]}', "setting 'hidden'"),
+        ("optimality-gap", "instance_seeds=[-1]", "budget instance_seeds: got -1; must be an integer >= 0"),
+        ("optimality-gap", "milp_time_limit=-5", "budget milp_time_limit: got -5; must be a finite number > 0"),
+        ("optimality-gap", "uavs=3", "budget uavs: got 3; must be a list"),
+        ("optimality-gap", "seeds=1e400", "budget seeds: got inf"),
+        ("optimality-gap", "episodes=0", "budget episodes: got 0"),
+        ("fig-rate", 'mpc_options={"window": -1}', "budget mpc_options: policy 'mpc' rejects"),
+        ("fig-uavs", 'mpc_options={"nope": 1}', "budget mpc_options: policy 'mpc' rejects"),
     ],
-)
-def test_bad_budgets_name_the_field(capsys, tmp_path, budget, needle):
-    argv = ["study", "optimality-gap", "--quick", "--out", tmp_path / "s", f"--budget={budget}"]
+)  # fmt: skip
+def test_bad_budgets_name_the_field(capsys, tmp_path, study, budget, needle):
+    argv = ["study", study, "--quick", "--out", tmp_path / "s", f"--budget={budget}"]
     rc, err = run_cli(capsys, argv)
     assert rc == 2 and needle in err, err
     assert not (tmp_path / "s" / "cells").exists()  # refused before any cell
