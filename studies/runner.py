@@ -170,6 +170,10 @@ class WorkerDied(RuntimeError):
     """The worker process running a cell ended before writing the cell's record."""
 
 
+#: Memory of one worker process that has imported torch (its resident size, rounded up).
+_WORKER_BYTES = 300 << 20
+
+
 class _Worker:
     """One ``python -m studies.worker`` child and the cell it is running (None when idle)."""
 
@@ -249,8 +253,13 @@ class LocalExecutor:
         """
         import selectors
 
+        from aoi_opt.resources import require_memory
+
         from .worker import INTERRUPTED_STATUS
 
+        workers = min(self.jobs, len(cells))
+        # A worker holds about 100 MiB once aoi-opt is imported, 280 MiB with torch (measured).
+        require_memory(workers * _WORKER_BYTES, f"{workers} worker processes", "--jobs")
         queue = list(cells)
         idle: list[_Worker] = []
         everyone: list[_Worker] = []

@@ -94,3 +94,13 @@ def test_learner_sizes_are_bounded(capsys, tmp_path, flag, value, field):
                             "--out", tmp_path / "run", flag, value])  # fmt: skip
     assert f"setting '{field}'" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_more_workers_than_memory_holds_are_refused(tmp_path, one_gib):
+    from studies.cells import Cell
+    from studies.runner import LocalExecutor, run_cells
+
+    cells = [Cell.make("s", f"c/{i}", "policy", i=i) for i in range(8)]
+    with pytest.raises(ResourceError, match="8 worker processes.*lower --jobs"):
+        run_cells(cells, tmp_path, LocalExecutor(jobs=64), progress=False, log=lambda s: None)
+    assert not list((tmp_path / "cells").glob("*.json"))
