@@ -275,16 +275,29 @@ class LocalExecutor:
                         everyone.append(worker)
                         sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
                     cell = queue.pop(0)
-                    worker.send(cell, Path(cell_dir) / cell.filename)
+                    try:
+                        worker.send(cell, Path(cell_dir) / cell.filename)
+                    except OSError:  # it died while idle: the cell never reached it
+                        queue.insert(0, cell)
+                        worker.cell = None
+                        sel.unregister(worker.proc.stdout)
+                        everyone.remove(worker)
+                        worker.stop()
                 for key, _ in sel.select():
                     worker = key.data
                     cell, path = worker.cell, worker.path
-                    answer = worker.proc.stdout.readline()
-                    if answer and json.loads(answer).get("interrupted"):
+                    answer = _answer(worker.proc.stdout.readline())
+                    if cell is None:  # an idle worker ended (killed from outside): drop it
+                        sel.unregister(worker.proc.stdout)
+                        everyone.remove(worker)
+                        idle.remove(worker)
+                        worker.stop()
+                        continue
+                    if answer.get("interrupted"):
                         interrupted = True
                         break
                     record = read_record(path, cell)
-                    if answer and record is not None:
+                    if answer and record is not None:  # done; it waits for the next cell
                         worker.cell = None
                         idle.append(worker)
                         yield cell, record
@@ -309,6 +322,15 @@ class LocalExecutor:
             sel.close()
             for worker in everyone:
                 worker.stop()
+
+
+def _answer(line: str) -> dict:
+    """A worker's answer line as a dict; ``{}`` at end of file or for a garbled line."""
+    try:
+        answer = json.loads(line) if line else {}
+    except ValueError:
+        return {}
+    return answer if isinstance(answer, dict) else {}
 
 
 def _death(status: int | None) -> str:
