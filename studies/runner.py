@@ -10,7 +10,9 @@ process. A task error never escapes :func:`run_cell`; only Ctrl-C does.
 holds a valid ``ok`` or ``skipped`` record of that very cell (:func:`record_problem`: the
 schema, the cell's digest, and the result fields its task promises; an invalid record is
 rerun), and, unless ``retry_failed=False``, reruns failed ones. It hands the rest to an
-executor; every record is written atomically (:func:`aoi_opt.io.write_json_atomic`) the
+executor as *jobs* (:func:`group_jobs`): the cells of the seeds of one learner setting are
+one job, trained together as one stack of networks (:func:`run_job`; each seed's result is
+the one it gets alone), every other cell a job of its own. Every record is written atomically (:func:`aoi_opt.io.write_json_atomic`) the
 moment its cell finishes, so a sweep that is stopped, crashes or is killed resumes where it
 stopped, and one failing cell costs nothing but itself. The study folder is locked
 (:func:`study_lock`) while cells run: a second study on the same folder is refused.
@@ -53,12 +55,15 @@ from aoi_opt import __version__
 from aoi_opt.errors import AoiOptError
 from aoi_opt.io import write_json_atomic
 
-from .cells import Cell, jsonable
+from .cells import Cell, canonical_json, jsonable
 
 __all__ = [
     "CELL_FORMAT",
     "CellSkipped",
     "run_cell",
+    "run_job",
+    "group_jobs",
+    "job_key",
     "failed_record",
     "resolve_task",
     "LocalExecutor",
@@ -160,6 +165,81 @@ def failed_record(cell: Cell, exc: BaseException, wall_s: float = float("nan")) 
     return record
 
 
+def job_key(cell: Cell) -> str | None:
+    """Cells with one job key run together as one job (the seeds of one learner setting: a
+    :data:`studies.tasks.BATCHED` task, the same parameters but for its varying one)."""
+    if ":" in cell.task:
+        return None
+    from .tasks import BATCHED
+
+    if cell.task not in BATCHED:
+        return None
+    params = cell.params
+    params.pop(BATCHED[cell.task][0], None)
+    return cell.task + canonical_json(params)
+
+
+def group_jobs(cells: Iterable[Cell]) -> list[list[Cell]]:
+    """The cells as jobs: those sharing a :func:`job_key` together, in order of first
+    appearance; every other cell alone."""
+    jobs: list[list[Cell]] = []
+    by_key: dict[str, list[Cell]] = {}
+    for cell in cells:
+        key = job_key(cell)
+        if key is None:
+            jobs.append([cell])
+        elif key in by_key:
+            by_key[key].append(cell)
+        else:
+            by_key[key] = [cell]
+            jobs.append(by_key[key])
+    return jobs
+
+
+def run_job(cells: Sequence[Cell]) -> list[dict[str, Any]]:
+    """Run one job (:func:`group_jobs`) and return its cells' records, in order.
+
+    A job of one cell is :func:`run_cell`. A larger one calls its task's batch function once
+    for all cells; each record's ``wall_s`` is its share of the job's time (``job_wall_s``
+    the whole, ``job_cells`` how many shared it). A task error fails every cell of the job.
+    """
+    if len(cells) == 1:
+        return [run_cell(cells[0])]
+    from .tasks import BATCHED
+
+    records = [_base_record(cell) for cell in cells]
+    t0 = time.perf_counter()
+    try:
+        results = BATCHED[cells[0].task][1]([cell.params for cell in cells])
+        outcome = []
+        for cell, result in zip(cells, results, strict=True):
+            result = jsonable(result)
+            problem = (
+                result_problem(cell.task, result) if isinstance(result, dict) else "not a dict"
+            )
+            outcome.append(
+                ("ok", result, None, None)
+                if problem is None
+                else ("failed", None, f"TypeError: {problem}", None)
+            )
+    except CellSkipped as exc:
+        outcome = [("skipped", None, str(exc), None)] * len(cells)
+    except Exception as exc:
+        outcome = [("failed", None, _error_text(exc), traceback.format_exc())] * len(cells)
+    wall = time.perf_counter() - t0
+    for record, (status, result, error, tb) in zip(records, outcome, strict=True):
+        record.update(
+            status=status,
+            result=result,
+            error=error,
+            traceback=tb,
+            wall_s=wall / len(cells),
+            job_wall_s=wall,
+            job_cells=len(cells),
+        )
+    return records
+
+
 def _error_text(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
@@ -175,7 +255,7 @@ _WORKER_BYTES = 300 << 20
 
 
 class _Worker:
-    """One ``python -m studies.worker`` child and the cell it is running (None when idle)."""
+    """One ``python -m studies.worker`` child and the job it is running (None when idle)."""
 
     def __init__(self):
         env = dict(os.environ)
@@ -193,14 +273,19 @@ class _Worker:
             text=True,
             bufsize=1,
         )
-        self.cell: Cell | None = None
-        self.path: Path | None = None
+        self.job: list[Cell] | None = None
+        self.paths: list[Path] = []
         self.t0 = 0.0
 
-    def send(self, cell: Cell, path: Path) -> None:
-        path.unlink(missing_ok=True)  # a stale (failed or invalid) record must not pass as new
-        self.cell, self.path, self.t0 = cell, path, time.perf_counter()
-        msg = {"cell": dataclasses.asdict(cell), "path": str(path)}
+    def send(self, job: list[Cell], cell_dir: Path) -> None:
+        self.paths = [Path(cell_dir) / cell.filename for cell in job]
+        for path in self.paths:  # a stale (failed or invalid) record must not pass as new
+            path.unlink(missing_ok=True)
+        self.job, self.t0 = job, time.perf_counter()
+        msg = {
+            "cells": [dataclasses.asdict(cell) for cell in job],
+            "paths": [str(p) for p in self.paths],
+        }
         self.proc.stdin.write(json.dumps(msg) + "\n")
         self.proc.stdin.flush()
 
@@ -210,7 +295,7 @@ class _Worker:
             self.proc.stdin.close()
         except OSError:
             pass
-        if self.cell is not None and self.proc.poll() is None:
+        if self.job is not None and self.proc.poll() is None:
             self.proc.terminate()
         try:
             self.proc.wait(timeout)
@@ -257,10 +342,10 @@ class LocalExecutor:
 
         from .worker import INTERRUPTED_STATUS
 
-        workers = min(self.jobs, len(cells))
+        queue = group_jobs(cells)
+        workers = min(self.jobs, len(queue))
         # A worker holds about 100 MiB once aoi-opt is imported, 280 MiB with torch (measured).
         require_memory(workers * _WORKER_BYTES, f"{workers} worker processes", "--jobs")
-        queue = list(cells)
         idle: list[_Worker] = []
         everyone: list[_Worker] = []
         sel = selectors.DefaultSelector()
@@ -274,20 +359,20 @@ class LocalExecutor:
                         worker = _Worker()
                         everyone.append(worker)
                         sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
-                    cell = queue.pop(0)
+                    job = queue.pop(0)
                     try:
-                        worker.send(cell, Path(cell_dir) / cell.filename)
-                    except OSError:  # it died while idle: the cell never reached it
-                        queue.insert(0, cell)
-                        worker.cell = None
+                        worker.send(job, Path(cell_dir))
+                    except OSError:  # it died while idle: the job never reached it
+                        queue.insert(0, job)
+                        worker.job = None
                         sel.unregister(worker.proc.stdout)
                         everyone.remove(worker)
                         worker.stop()
                 for key, _ in sel.select():
                     worker = key.data
-                    cell, path = worker.cell, worker.path
+                    job, paths = worker.job, worker.paths
                     answer = _answer(worker.proc.stdout.readline())
-                    if cell is None:  # an idle worker ended (killed from outside): drop it
+                    if job is None:  # an idle worker ended (killed from outside): drop it
                         sel.unregister(worker.proc.stdout)
                         everyone.remove(worker)
                         idle.remove(worker)
@@ -296,26 +381,29 @@ class LocalExecutor:
                     if answer.get("interrupted"):
                         interrupted = True
                         break
-                    record = read_record(path, cell)
-                    if answer and record is not None:  # done; it waits for the next cell
-                        worker.cell = None
+                    records = [read_record(p, c) for p, c in zip(paths, job, strict=True)]
+                    if answer and all(r is not None for r in records):
+                        worker.job = None  # done; it waits for the next job
                         idle.append(worker)
-                        yield cell, record
+                        yield from zip(job, records, strict=True)
                         continue
-                    # It died, or answered without a valid record: drop it (a new one starts).
+                    # It died, or answered without valid records: drop it (a new one starts).
                     sel.unregister(worker.proc.stdout)
                     everyone.remove(worker)
-                    worker.cell = None
+                    worker.job = None
                     worker.stop()
                     status = worker.proc.returncode
                     if status == INTERRUPTED_STATUS:
                         interrupted = True
                         break
-                    if record is None:
-                        why = _death(status) if not answer else f"wrote no valid record to {path}"
-                        wall = time.perf_counter() - worker.t0
-                        record = failed_record(cell, WorkerDied(why), wall)
-                    yield cell, record
+                    wall = time.perf_counter() - worker.t0
+                    for cell, path, record in zip(job, paths, records, strict=True):
+                        if record is None:
+                            why = (
+                                _death(status) if not answer else f"wrote no valid record to {path}"
+                            )
+                            record = failed_record(cell, WorkerDied(why), wall)
+                        yield cell, record
                 if interrupted:
                     raise KeyboardInterrupt
         finally:
@@ -388,20 +476,21 @@ class RayExecutor:
                 env = {var: "1" for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
                 kwargs["runtime_env"] = {"env_vars": env}
             ray.init(**kwargs)
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
         t0 = time.perf_counter()
         pending: dict = {}
         try:
-            pending = {remote.remote(cell): cell for cell in cells}
+            pending = {remote.remote(job): job for job in group_jobs(cells)}
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
-                    cell = pending.pop(ref)
+                    job = pending.pop(ref)
                     try:
-                        record = ray.get(ref)
+                        records = ray.get(ref)
                     except Exception as exc:  # worker crashed, node lost, ...
-                        record = failed_record(cell, exc, time.perf_counter() - t0)
-                    yield cell, record
+                        wall = time.perf_counter() - t0
+                        records = [failed_record(cell, exc, wall) for cell in job]
+                    yield from zip(job, records, strict=True)
         finally:
             for ref in pending:  # left only when stopped early (Ctrl-C)
                 ray.cancel(ref, force=True)

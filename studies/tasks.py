@@ -13,7 +13,8 @@ task                   what it returns (besides ``instance_digest`` and ``n_clus
                        ``average_aoi``, ``power_term`` (and their 95% CIs), optional ``plan``
 ``learner``            a DQN scheme trained for ``train.episodes`` episodes, then its greedy
                        policy scored like ``policy``; ``train_wall_s``, ``frames_per_s``, a
-                       learning ``curve``
+                       learning ``curve``; the cells of the seeds of one setting run as one
+                       job, the seeds trained together (:data:`BATCHED`)
 ``milp``               the exact optimum (:func:`aoi_opt.milp.solve_milp`): ``status``,
                        ``objective``, ``bound``, ``gap``, ``nodes``, ``solve_time_s``
 ``lp``                 the LP relaxation's ``bound`` (:func:`aoi_opt.milp.solve_lp_relaxation`)
@@ -48,6 +49,8 @@ __all__ = [
     "rollout_plan",
     "policy_task",
     "learner_task",
+    "learner_seeds_task",
+    "BATCHED",
     "milp_task",
     "lp_task",
     "bound_task",
@@ -155,37 +158,57 @@ def learner_task(params: dict) -> dict:
     ``dqn`` (:class:`rl.config.DQNConfig` fields), ``episodes`` (evaluation episodes),
     ``eval_seed``, ``return_plan``.
     """
+    return learner_seeds_task([params])[0]
+
+
+def learner_seeds_task(params_list: list[dict]) -> list[dict]:
+    """:func:`learner_task` for cells that differ only in ``seed``, trained as one batch.
+
+    The seeds are trained together in one process, as one stack of networks
+    (:class:`rl.trainer.Trainer` with ``seeds``); each seed's networks equal those of the
+    seed trained alone, so each result equals its cell's :func:`learner_task` result, but
+    for the timings: ``train_wall_s`` is the batch's wall time, ``frames_per_s`` each seed's
+    share of the batch's rate, and ``seeds_together`` says how many seeds shared them.
+    """
     import torch
 
     from rl.config import DQNConfig, TrainConfig
     from rl.trainer import Trainer
 
-    inst = build_instance(params["instance"])
-    train = {"threads": 1, **params.get("train", {})}
-    config = TrainConfig(scheme=params["method"], seed=int(params.get("seed", 0)), **train)
-    dqn = DQNConfig(**params.get("dqn", {}))
+    first = params_list[0]
+    inst = build_instance(first["instance"])
+    seeds = [int(p.get("seed", 0)) for p in params_list]
+    train = {"threads": 1, **first.get("train", {})}
+    config = TrainConfig(scheme=first["method"], seed=seeds[0], **train)
+    dqn = DQNConfig(**first.get("dqn", {}))
     torch.set_num_threads(config.threads)
-    trainer = Trainer(inst, config, dqn)
+    trainer = Trainer(inst, config, dqn, seeds=seeds if len(seeds) > 1 else None)
     t0 = time.perf_counter()
     result = trainer.train(progress=False, evaluate=False)
     train_wall = time.perf_counter() - t0
     if result.interrupted:
         raise KeyboardInterrupt
-    rows = result.rows
-    step = max(1, len(rows) // 200)
-    curve = {
-        "episodes": [r["episodes"] for r in rows[::step]],
-        "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
-        "train_objective": [r["train_objective"] for r in rows[::step]],
-    }
-    return {
-        **_about(inst),
-        **_score(trainer.policy(), inst, params),
-        "train_episodes": result.episodes_done,
-        "train_wall_s": train_wall,
-        "frames_per_s": result.frames_per_s,
-        "curve": curve,
-    }
+    out = []
+    for index, (params, run) in enumerate(zip(params_list, result.runs, strict=True)):
+        rows = run.rows
+        step = max(1, len(rows) // 200)
+        curve = {
+            "episodes": [r["episodes"] for r in rows[::step]],
+            "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
+            "train_objective": [r["train_objective"] for r in rows[::step]],
+        }
+        out.append(
+            {
+                **_about(inst),
+                **_score(trainer.policy(index), inst, params),
+                "train_episodes": result.episodes_done,
+                "train_wall_s": train_wall,
+                "frames_per_s": result.frames_per_s / len(seeds),
+                "seeds_together": len(seeds),
+                "curve": curve,
+            }
+        )
+    return out
 
 
 # ---------------------------------------------------------------------- references
@@ -292,6 +315,10 @@ RESULT_FIELDS: dict[str, dict[str, tuple[type, ...]]] = {
 }
 
 #: Task name -> function, as cells name them.
+#: Tasks whose cells that differ only in one parameter run as one job: task -> (that
+#: parameter, the function taking the list of those cells' parameters, returning their results).
+BATCHED = {"learner": ("seed", learner_seeds_task)}
+
 TASKS = {
     "policy": policy_task,
     "learner": learner_task,

@@ -1,13 +1,15 @@
-"""The child side of :class:`studies.runner.LocalExecutor`: a process that runs cells one by one.
+"""The child side of :class:`studies.runner.LocalExecutor`: a process that runs jobs one by one.
 
 The driver starts ``python -m studies.worker PARENT_PID`` with pipes on stdin and stdout and
-sends one JSON line per cell::
+sends one JSON line per job (one cell, or the cells that run together, see
+:func:`studies.runner.group_jobs`)::
 
-    {"cell": {"study": ..., "key": ..., "task": ..., "config": ...}, "path": "OUT/cells/F.json"}
+    {"cells": [{"study": ..., "key": ..., "task": ..., "config": ...}, ...],
+     "paths": ["OUT/cells/F.json", ...]}
 
-The worker runs the cell (:func:`studies.runner.run_cell`), writes its record to ``path``
-atomically *itself*, so that a finished cell survives the death of the driver, and answers
-one JSON line ``{"key": KEY}`` (``{"key": KEY, "interrupted": true}`` when the cell was
+The worker runs the job (:func:`studies.runner.run_job`), writes each record to its path
+atomically *itself*, so that a finished job survives the death of the driver, and answers
+one JSON line ``{"keys": [KEY, ...]}`` (with ``"interrupted": true`` when the job was
 stopped by Ctrl-C, after which it exits with status 130 and writes no record). End of input
 ends it. Whatever a cell prints goes to stderr: stdout is kept for the answers.
 
@@ -64,18 +66,20 @@ def main(argv: list[str] | None = None) -> int:
     from aoi_opt.io import write_json_atomic
 
     from .cells import Cell
-    from .runner import run_cell
+    from .runner import run_job
 
     for line in sys.stdin:
         msg = json.loads(line)
-        cell = Cell(**msg["cell"])
+        job = [Cell(**cell) for cell in msg["cells"]]
+        keys = [cell.key for cell in job]
         try:
-            record = run_cell(cell)
+            records = run_job(job)
         except KeyboardInterrupt:
-            answers.write(json.dumps({"key": cell.key, "interrupted": True}) + "\n")
+            answers.write(json.dumps({"keys": keys, "interrupted": True}) + "\n")
             return INTERRUPTED_STATUS
-        write_json_atomic(msg["path"], record)
-        answers.write(json.dumps({"key": cell.key}) + "\n")
+        for path, record in zip(msg["paths"], records, strict=True):
+            write_json_atomic(path, record)
+        answers.write(json.dumps({"keys": keys}) + "\n")
     return 0
 
 

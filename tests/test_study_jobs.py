@@ -1,0 +1,74 @@
+"""Study jobs: the cells of the seeds of one learner setting run as one batch, with the same results."""
+
+from __future__ import annotations
+
+import json
+
+from studies.cells import Cell
+from studies.runner import LocalExecutor, group_jobs, run_cell, run_cells, run_job
+from studies.tasks import instance_spec
+
+TRAIN = {"episodes": 16, "envs": 4}
+DQN = {"hidden": [16, 16], "learning_starts": 40, "batch_size": 16, "updates_per_frame": 0.25}
+
+
+def _learner(seed, method="pco-marl", **extra):
+    return Cell.make(
+        "jobs",
+        f"{method}/s{seed}",
+        "learner",
+        method=method,
+        instance=instance_spec("small", 0, horizon=6),
+        seed=seed,
+        train=TRAIN,
+        dqn=DQN,
+        episodes=8,
+        **extra,
+    )
+
+
+def _policy():
+    return Cell.make(
+        "jobs", "rr", "policy", method="round-robin", instance=instance_spec("small", 0), episodes=4
+    )
+
+
+def test_cells_that_differ_only_in_the_seed_form_one_job():
+    cells = [_learner(0), _policy(), _learner(1), _learner(0, "d-marl"), _learner(2)]
+    jobs = group_jobs(cells)
+    assert [[c.key for c in job] for job in jobs] == [
+        ["pco-marl/s0", "pco-marl/s1", "pco-marl/s2"],
+        ["rr"],
+        ["d-marl/s0"],
+    ]
+
+
+def test_a_job_gives_each_cell_the_result_it_gets_alone():
+    cells = [_learner(0), _learner(3)]
+    together = run_job(cells)
+    for cell, record in zip(cells, together, strict=True):
+        alone = run_cell(cell)
+        assert record["status"] == alone["status"] == "ok"
+        assert record["job_cells"] == 2 and record["result"]["seeds_together"] == 2
+        for field in ("objective", "average_aoi", "power_term", "train_episodes"):
+            assert record["result"][field] == alone["result"][field], field
+        assert record["result"]["curve"] == alone["result"]["curve"]
+    assert together[0]["result"]["objective"] != together[1]["result"]["objective"]
+
+
+def test_jobs_run_through_the_workers_and_resume_per_cell(tmp_path):
+    cells = [_learner(0), _learner(1), _policy()]
+    summary = run_cells(cells, tmp_path, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
+    assert not summary.failed and summary.ran == 3
+    records = {p.stem: p for p in (tmp_path / "cells").glob("*.json")}
+    assert len(records) == 3
+    # A lost record of one seed reruns that seed alone, to the same result.
+    lost = next(p for p in records.values() if "s1" in p.name)
+    before = lost.read_text()
+    lost.unlink()
+    again = run_cells(cells, tmp_path, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
+    assert again.ran == 1 and again.reused == 2 and not again.failed
+    assert (
+        json.loads(lost.read_text())["result"]["objective"]
+        == json.loads(before)["result"]["objective"]
+    )
