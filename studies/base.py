@@ -56,6 +56,7 @@ STUDY_MODULES: dict[str, str] = {
     "fig-rate": "studies.sweeps",
     "fig-uavs": "studies.sweeps",
     "table-complexity": "studies.table_complexity",
+    "learner-settings": "studies.learner_settings",
 }
 
 

@@ -184,7 +184,8 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
     torch.set_num_threads(config.threads)
     trainer = Trainer(inst, config, dqn, seeds=seeds if len(seeds) > 1 else None)
     t0 = time.perf_counter()
-    result = trainer.train(progress=False, evaluate=False)
+    # Greedy evaluations only where the cell asks for them (train.eval_every > 0).
+    result = trainer.train(progress=False, evaluate=config.eval_every > 0)
     train_wall = time.perf_counter() - t0
     if result.interrupted:
         raise KeyboardInterrupt
@@ -197,6 +198,14 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
             "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
             "train_objective": [r["train_objective"] for r in rows[::step]],
         }
+        evals = [r for r in rows if r["eval_objective"] != ""]
+        if evals:  # the greedy evaluations made during training, with their wall times
+            curve.update(
+                eval_episodes=[r["episodes"] for r in evals],
+                eval_objective=[r["eval_objective"] for r in evals],
+                eval_average_aoi=[r["eval_average_aoi"] for r in evals],
+                eval_wall_s=[r["wall_s"] for r in evals],
+            )
         out.append(
             {
                 **_about(inst),

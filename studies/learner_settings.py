@@ -1,0 +1,265 @@
+"""``learner-settings``: which DQN settings make the learners reproduce the paper, and at what cost.
+
+For each candidate setting (:data:`CANDIDATES`: today's defaults, more gradient steps per
+frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter exploration
+schedule), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the paper scenario
+(instance seed 0), the training seeds of one setting are one job, trained together as one
+stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy evaluations every
+``eval_every`` episodes. The report gives:
+
+* learning curves of P1 and of the average AoI against episodes, mean and 95% band over the
+  seeds, one panel per (scheme, U), one line per candidate, the paper's AoI marked;
+* a table per (scheme, U, candidate): final P1 and average AoI (the final networks, scored
+  on ``eval_episodes`` episodes), the best evaluation, the wall time of the job, and the wall
+  time each seed first needs to reach the paper's average AoI (2.6 at U = 3, 1.9 at U = 10;
+  a cheap setting that gets there is worth more than a slow one that gets a little further).
+
+Compute (this 2-core machine, measured before the long run is started; see the README): one
+U = 10 learner at the paper's 100 000 episodes is tens of minutes, so the candidates run at
+a reduced ``episodes`` and the finalists at 100 000 (``--budget candidates=[...]``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aoi_opt.errors import AoiOptError
+from aoi_opt.policy import mean_ci
+
+from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .cells import Cell
+from .methods import METHODS, check_methods
+from .outputs import fmt, mark_quick, markdown_table, save_figure
+from .stats import summary
+from .tasks import instance_spec
+
+__all__ = ["CANDIDATES", "PAPER_AOI", "SettingsBudget", "LearnerSettings", "STUDIES"]
+
+#: Candidate DQN settings: name -> :class:`rl.config.DQNConfig` fields changed from the defaults.
+CANDIDATES: dict[str, dict[str, Any]] = {
+    "defaults": {},
+    "1/16": {"updates_per_frame": 1 / 16},
+    "1/16 double": {"updates_per_frame": 1 / 16, "double": True},
+    "1/16 double huber": {"updates_per_frame": 1 / 16, "double": True, "loss": "huber"},
+    "batch 512 double": {"batch_size": 512, "double": True},
+    "1/16 double eps 0.25": {"updates_per_frame": 1 / 16, "double": True, "eps_decay": 0.25},
+}
+
+#: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
+PAPER_AOI = {3: 2.6, 10: 1.9}
+
+
+@dataclass(frozen=True)
+class SettingsBudget(Budget):
+    """Budget of ``learner-settings``."""
+
+    preset: str = "paper"
+    instance_seed: int = 0
+    uavs: tuple[int, ...] = (3, 10)
+    methods: tuple[str, ...] = ("co-marl", "pco-marl", "d-marl")
+    candidates: tuple[str, ...] = tuple(CANDIDATES)
+    seeds: int = 3
+    episodes: int = 100_000
+    envs: int = 64
+    eval_every: int = 5_000
+    eval_episodes: int = 100
+
+    QUICK = {
+        "preset": "small",
+        "uavs": (2,),
+        "methods": ("pco-marl",),
+        "candidates": ("defaults", "1/16 double"),
+        "seeds": 2,
+        "episodes": 400,
+        "eval_every": 100,
+        "eval_episodes": 20,
+    }
+
+    def validate(self) -> None:
+        super().validate()
+        check_methods(self.methods, allowed=("co-marl", "pco-marl", "d-marl"))
+        unknown = [c for c in self.candidates if c not in CANDIDATES]
+        if unknown:
+            raise AoiOptError(
+                f"budget candidates: unknown {unknown[0]!r}; allowed: {', '.join(CANDIDATES)}"
+            )
+        from rl.config import DQNConfig, TrainConfig
+
+        for name in self.candidates:
+            DQNConfig.from_dict(CANDIDATES[name])
+        TrainConfig(episodes=self.episodes, envs=self.envs, eval_every=self.eval_every)
+
+    def describe(self) -> str:
+        return (
+            f"episodes {self.episodes}, seeds {self.seeds}, evaluations every "
+            f"{self.eval_every} episodes on {self.eval_episodes}"
+        )
+
+
+class LearnerSettings(Study):
+    name = "learner-settings"
+    help = (
+        "DQN settings against the paper's AoI: learning curves, final/best values, time to reach it"
+    )
+    budget_class = SettingsBudget
+
+    def cells(self, b: SettingsBudget) -> list[Cell]:
+        out = []
+        for u in b.uavs:
+            inst = instance_spec(b.preset, b.instance_seed, uavs=u)
+            for method in b.methods:
+                for cand in b.candidates:
+                    for s in range(b.seeds):
+                        out.append(
+                            Cell.make(
+                                self.name,
+                                f"{_slug(cand)}/{method}/U{u}/s{s}",
+                                "learner",
+                                method=method,
+                                instance=inst,
+                                seed=s,
+                                train={
+                                    "episodes": b.episodes,
+                                    "envs": b.envs,
+                                    "eval_every": b.eval_every,
+                                    "eval_episodes": b.eval_episodes,
+                                },
+                                dqn=CANDIDATES[cand],
+                                episodes=b.eval_episodes,
+                                tags={"candidate": cand, "uavs": u},
+                            )
+                        )
+        return out
+
+    def report(self, records, b: SettingsBudget, out_dir: Path, quick: bool) -> StudyReport:
+        runs = defaultdict(list)  # (method, U, candidate) -> results of its seeds
+        for rec in records:
+            if rec.get("status") == "ok":
+                p = rec["params"]
+                runs[(p["method"], p["tags"]["uavs"], p["tags"]["candidate"])].append(rec["result"])
+        rows = []
+        for u in b.uavs:
+            for method in b.methods:
+                for cand in b.candidates:
+                    rows.append(_row(method, u, cand, runs.get((method, u, cand), []), b))
+        headers = [
+            "scheme",
+            "U",
+            "setting",
+            "final P1",
+            "final avg AoI",
+            "best P1 (evaluations)",
+            "job wall, min",
+            "min to paper's AoI (seeds reaching it)",
+        ]
+        table = markdown_table(headers, rows)
+        files = []
+        for metric, label in (("eval_objective", "P1"), ("eval_average_aoi", "average AoI")):
+            files += _curves(runs, b, out_dir, quick, metric, label)
+        md = [
+            "## Learner settings",
+            "",
+            f"Paper scenario preset `{b.preset}`, instance seed {b.instance_seed}; "
+            f"{b.describe()}. Final values: the final networks, mean ± 95% CI over the seeds; "
+            "best: the lowest greedy evaluation, mean over seeds; job wall: the seeds trained "
+            "together; time to the paper's AoI: wall time into the run of a seed's first "
+            "evaluation at or below it, mean over the seeds that reach it.",
+            "",
+            table,
+            "",
+            *[f"![{f.stem}]({f.name})" for f in files if f.suffix == ".png"],
+        ]
+        if quick:
+            md.insert(2, f"**{quick_note(b)}**\n")
+        missing = [f"{'/'.join(map(str, k))}: no finished seed" for k in runs if not runs[k]]
+        return StudyReport("\n".join(md) + "\n", table, files, missing)
+
+
+def _slug(name: str) -> str:
+    return name.replace("/", "-").replace(" ", "_").replace(".", "p")
+
+
+def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> list[str]:
+    final = summary(r["objective"] for r in res)
+    aoi = summary(r["average_aoi"] for r in res)
+    best = summary(
+        min(_finite(r.get("curve", {}).get("eval_objective", [])), default=math.nan) for r in res
+    )
+    wall = summary(r["train_wall_s"] / 60 for r in res)
+    target = PAPER_AOI.get(u)
+    reach = [t for t in (_time_to(r, target) for r in res) if t is not None] if target else []
+    reach_text = "n/a" if target is None else (
+        f"{fmt(float(np.mean(reach)) / 60, 3)} ({len(reach)}/{len(res)})" if reach else f"- (0/{len(res)})"
+    )  # fmt: skip
+    return [
+        METHODS[method].label,
+        str(u),
+        cand,
+        _pm(final),
+        _pm(aoi),
+        fmt(best["mean"]),
+        fmt(wall["mean"], 3),
+        reach_text,
+    ]
+
+
+def _pm(s: dict) -> str:
+    if s["n"] == 0:
+        return "n/a"
+    text = fmt(s["mean"])
+    return text + (f" ± {s['ci95']:.2g}" if s["n"] > 1 and math.isfinite(s["ci95"]) else "")
+
+
+def _finite(values):
+    return [v for v in values if v is not None and isinstance(v, (int, float)) and math.isfinite(v)]
+
+
+def _time_to(result: dict, target: float) -> float | None:
+    """Wall seconds into training of the first evaluation with average AoI <= ``target``."""
+    curve = result.get("curve", {})
+    for aoi, wall in zip(
+        curve.get("eval_average_aoi", []), curve.get("eval_wall_s", []), strict=False
+    ):
+        if aoi is not None and math.isfinite(aoi) and aoi <= target:
+            return float(wall)
+    return None
+
+
+def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, label: str):
+    plt = pyplot()
+    panels = [(m, u) for u in b.uavs for m in b.methods]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
+    for ax, (method, u) in zip(axes[0], panels, strict=True):
+        for cand in b.candidates:
+            res = runs.get((method, u, cand), [])
+            curves = [r.get("curve", {}) for r in res]
+            curves = [c for c in curves if c.get(metric)]
+            if not curves:
+                continue
+            n = min(len(c[metric]) for c in curves)
+            x = np.array(curves[0]["eval_episodes"][:n], dtype=float)
+            y = np.array([c[metric][:n] for c in curves], dtype=float)
+            mean = y.mean(axis=0)
+            line = ax.plot(x, mean, label=cand)[0]
+            if len(curves) > 1:
+                ci = np.array([mean_ci(y[:, i])[1] for i in range(n)])
+                ax.fill_between(x, mean - ci, mean + ci, color=line.get_color(), alpha=0.2)
+        if metric == "eval_average_aoi" and u in PAPER_AOI:
+            ax.axhline(PAPER_AOI[u], color="k", ls="--", lw=1, label="paper (Co-MARL)")
+        ax.set_title(f"{METHODS[method].label}, U = {u}")
+        ax.set_xlabel("training episodes")
+        ax.set_ylabel(f"greedy {label}")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"learner-settings: {label} ({b.describe()})", fontsize=9)
+    if quick:
+        mark_quick(fig, quick_note(b))
+    return save_figure(fig, out_dir, f"learner-settings-{metric.replace('eval_', '')}")
+
+
+STUDIES = {"learner-settings": LearnerSettings()}
