@@ -6,7 +6,7 @@ policy interface (:mod:`aoi_opt.policy`) and the gymnasium / PettingZoo environm
 (:mod:`aoi_opt.envs`).
 """
 
-from . import envs  # noqa: F401  (importing it registers aoi_opt/UAVSwarm-v0 with gymnasium)
+from . import envs  # noqa: F401  (importing it registers aoi_opt/UAVSwarm-v1 with gymnasium)
 from .errors import AoiOptError, IllegalPlanError, InstanceFileError, ScenarioError
 from .geometry import HOVER, MOVE_NAMES, Grid
 from .instance import Instance, make_instance

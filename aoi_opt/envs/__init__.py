@@ -1,14 +1,19 @@
 """Gymnasium and PettingZoo environments of the UAV swarm.
 
-- ``aoi_opt/UAVSwarm-v0`` (:class:`~aoi_opt.envs.swarm_env.UAVSwarmEnv`): the centralised
+- ``aoi_opt/UAVSwarm-v1`` (:class:`~aoi_opt.envs.swarm_env.UAVSwarmEnv`): the centralised
   view, one learner choosing the joint (move, cluster) of all UAVs. Registered with gymnasium
-  when :mod:`aoi_opt` is imported, so ``gymnasium.make("aoi_opt/UAVSwarm-v0", scenario="small")``
-  works after ``import aoi_opt``.
+  when :mod:`aoi_opt` is imported, so ``gymnasium.make("aoi_opt/UAVSwarm-v1", scenario="small")``
+  works after ``import aoi_opt``, and ``gymnasium.make_vec(..., num_envs=N)`` gives the native
+  vector environment over the batched simulator
+  (:class:`~aoi_opt.envs.vector.UAVSwarmVectorEnv`).
 - :func:`parallel_env` (:class:`~aoi_opt.envs.parallel.UAVSwarmParallelEnv`): a PettingZoo
   ParallelEnv with one agent per UAV.
+- :mod:`aoi_opt.envs.sb3` (imported on demand; needs stable-baselines3): the vector
+  environment behind Stable-Baselines3's ``VecEnv`` interface.
 
-Both wrap :class:`aoi_opt.simulator.SwarmSimulator` with batch 1; their module docstrings
-are the environment cards.
+All wrap :class:`aoi_opt.simulator.SwarmSimulator`; the module docstrings of ``swarm_env``,
+``parallel`` and ``vector`` are the environment cards, and :mod:`aoi_opt.envs.views` builds
+every observation.
 """
 
 from __future__ import annotations
@@ -16,12 +21,15 @@ from __future__ import annotations
 import gymnasium
 
 from .parallel import UAVSwarmParallelEnv, decode_action, encode_action, parallel_env
-from .swarm_env import AOI_RESOLUTIONS, EnvArgumentError, UAVSwarmEnv, build_instance
+from .swarm_env import AOI_RESOLUTIONS, UAVSwarmEnv, build_instance
+from .vector import UAVSwarmVectorEnv
+from .views import EnvArgumentError
 
 __all__ = [
     "ENV_ID",
     "register_envs",
     "UAVSwarmEnv",
+    "UAVSwarmVectorEnv",
     "UAVSwarmParallelEnv",
     "parallel_env",
     "encode_action",
@@ -31,8 +39,8 @@ __all__ = [
     "AOI_RESOLUTIONS",
 ]
 
-#: Gymnasium id of :class:`UAVSwarmEnv` (namespace ``aoi_opt``, version 0).
-ENV_ID = "aoi_opt/UAVSwarm-v0"
+#: Gymnasium id of :class:`UAVSwarmEnv` (namespace ``aoi_opt``, version 1; v0 had 2-D spaces).
+ENV_ID = "aoi_opt/UAVSwarm-v1"
 
 
 def register_envs() -> None:
@@ -42,7 +50,11 @@ def register_envs() -> None:
     frames, which depends on the scenario passed to ``gymnasium.make``.
     """
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="aoi_opt.envs.swarm_env:UAVSwarmEnv")
+        gymnasium.register(
+            id=ENV_ID,
+            entry_point="aoi_opt.envs.swarm_env:UAVSwarmEnv",
+            vector_entry_point="aoi_opt.envs.vector:UAVSwarmVectorEnv",
+        )
 
 
 register_envs()

@@ -1,15 +1,17 @@
-"""uav_swarm_v0: the swarm as a PettingZoo ParallelEnv, one agent per UAV.
+"""uav_swarm_v1: the swarm as a PettingZoo ParallelEnv, one agent per UAV.
 
 Description
 -----------
-The same system as ``aoi_opt/UAVSwarm-v0`` (:mod:`aoi_opt.envs.swarm_env`): U UAVs over a
+The same system as ``aoi_opt/UAVSwarm-v1`` (:mod:`aoi_opt.envs.swarm_env`): U UAVs over a
 grid of cells, each serving one cluster of IoT devices per frame, to keep the weighted Age
 of Information (AoI) low at a small transmit-power cost (P1, made exact by SPEC). Here each
 UAV is its own agent, as in the paper's multi-agent schemes; all agents act at once and the
 frame is played by :class:`aoi_opt.simulator.SwarmSimulator` with batch 1. Each agent sees
 its own cell and the true AoI held at the BS (the PCo-MARL information; Co-MARL's
 chosen-before-me actions and D-MARL's private estimates are built on top by the learners).
-Agents are ``"uav_0"`` .. ``"uav_{U-1}"``.
+Agents are ``"uav_0"`` .. ``"uav_{U-1}"``. Each observation carries a one-hot agent index, so
+one network shared by all agents (SuperSuit's vector conversion, parameter sharing) can act
+differently per UAV; TorchRL's ``PettingZooWrapper`` finds the action mask by itself.
 
 Action space
 ------------
@@ -24,6 +26,7 @@ Observation space
 Per agent, ``Dict`` of
 
 - ``"cell"``: ``MultiDiscrete([grid_x, grid_y])``, the agent's cell ``(i, j)``;
+- ``"agent"``: ``Box(0, 1, (U,), float32)``, one-hot: 1 at the agent's index ``u``;
 - ``"aoi"``: ``Box(1, A_max, float32)`` of shape ``(C,)`` (``aoi_resolution="cluster"``) or
   ``(D,)`` (``"device"``: each device carries its cluster's age), the true AoI in frames;
 - ``"action_mask"``: ``MultiBinary(5 * C)``, 1 where action ``a`` is legal, that is where its
@@ -53,9 +56,10 @@ no agents left raises ``gymnasium.error.ResetNeeded``.
 
 Info
 ----
-Per agent after a step: ``illegal`` (bool), ``uav_power`` (power of the agent's service,
-objective unit), ``bs_gain`` (UAV-BS gain, linear), and the global ``aoi_term``,
-``power_term``, ``cost`` and ``frame``. After reset: ``{"frame": 0}``.
+Per agent after a step and after reset, the same keys: ``illegal`` (bool), ``uav_power``
+(power of the agent's service, objective unit), ``bs_gain`` (UAV-BS gain, linear), and the
+global ``aoi_term``, ``power_term``, ``cost`` and ``frame``. After reset no frame has been
+played: costs and powers are 0, nothing is illegal, ``bs_gain`` is from the start cell.
 
 Arguments
 ---------
@@ -70,6 +74,10 @@ The paper, ``age-minimization-uav-swarm.tex`` (Section III-B), as fixed by SPEC.
 
 Version history
 ---------------
+- v1: the same dynamics, rewards and actions as v0; the observation gains the one-hot
+  ``"agent"`` index (parameter sharing could not tell the agents apart), and ``reset`` infos
+  hold the keys of ``step`` infos (TorchRL's ``PettingZooWrapper`` builds its info spec from
+  them and failed at the first step on v0).
 - v0: first version (SPEC model, per-UAV reward of eq. (Reward), ``a = move * C + cluster``).
 
 Examples
@@ -98,13 +106,15 @@ from ..geometry import N_MOVES
 from ..instance import Instance
 from ..scenario import Scenario
 from ..simulator import SwarmState
-from .swarm_env import (
-    RENDER_MODES,
+from .swarm_env import RENDER_MODES, render_ansi, setup_core
+from .views import (
     EnvArgumentError,
+    agent_infos,
+    agent_observation,
+    agent_observation_space,
     aoi_box,
     aoi_view,
-    render_ansi,
-    setup_core,
+    null_result,
 )
 
 __all__ = ["UAVSwarmParallelEnv", "parallel_env", "encode_action", "decode_action"]
@@ -175,7 +185,7 @@ class UAVSwarmParallelEnv(ParallelEnv):
         Space of :meth:`state`.
     """
 
-    metadata = {"name": "uav_swarm_v0", "render_modes": list(RENDER_MODES), "render_fps": 4}
+    metadata = {"name": "uav_swarm_v1", "render_modes": list(RENDER_MODES), "render_fps": 4}
 
     def __init__(
         self,
@@ -195,13 +205,7 @@ class UAVSwarmParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: u for u, a in enumerate(self.possible_agents)}
         self.observation_spaces = {
-            a: spaces.Dict(
-                {
-                    "cell": spaces.MultiDiscrete(np.array([s.grid_x, s.grid_y], dtype=np.int64)),
-                    "aoi": aoi_box(self.instance, self.aoi_resolution),
-                    "action_mask": spaces.MultiBinary(self.n_actions),
-                }
-            )
+            a: agent_observation_space(self.instance, self.aoi_resolution)
             for a in self.possible_agents
         }
         self.action_spaces = {a: spaces.Discrete(self.n_actions) for a in self.possible_agents}
@@ -239,7 +243,7 @@ class UAVSwarmParallelEnv(ParallelEnv):
                 self.action_spaces[a].seed(seed + u)
         self.sim_state = self.sim.reset(1)
         self.agents = list(self.possible_agents)
-        return self._observations(), {a: {"frame": 0} for a in self.agents}
+        return self._observations(), agent_infos(null_result(self.sim, self.sim_state), self.agents)
 
     def step(self, actions: dict[str, int]):
         """Play one frame; ``actions`` maps every live agent to an index in ``[0, 5C)``."""
@@ -250,28 +254,13 @@ class UAVSwarmParallelEnv(ParallelEnv):
         moves, clusters = self._split(actions)
         out = self.sim.step(self.sim_state, moves[None], clusters[None])
         self.sim_state = out.state
-        frame = int(out.state.frame[0])
-        done = frame >= self.horizon
+        done = bool(out.done[0])
         agents = self.agents
-        glob = {
-            "aoi_term": float(out.aoi_term[0]),
-            "power_term": float(out.power_term[0]),
-            "cost": float(out.cost[0]),
-            "frame": frame,
-        }
         obs = self._observations()
         rewards = {a: float(out.rewards[0, u]) for u, a in enumerate(agents)}
         terminations = dict.fromkeys(agents, False)
         truncations = dict.fromkeys(agents, done)
-        infos = {
-            a: {
-                "illegal": bool(out.illegal[0, u]),
-                "uav_power": float(out.uav_power[0, u]),
-                "bs_gain": float(out.bs_gain[0, u]),
-                **glob,
-            }
-            for u, a in enumerate(agents)
-        }
+        infos = agent_infos(out, agents)
         if done:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
@@ -297,26 +286,16 @@ class UAVSwarmParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ helpers
     def action_masks(self) -> dict[str, np.ndarray]:
-        """Legal-action mask of every live agent, int8, shape (5C,)."""
-        legal = self.sim.legal_moves(self.sim_state)[0]  # (U, 5)
-        return {
-            a: np.repeat(legal[self._index[a]], self.n_clusters).astype(np.int8)
-            for a in self.agents
-        }
+        """Legal-action mask of every live agent, int8, shape (5C,) (as ``obs["action_mask"]``)."""
+        return {a: o["action_mask"] for a, o in self._observations().items()}
 
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
-        st = self.sim_state
-        legal = self.sim.legal_moves(st)[0]
-        obs = {}
-        for u, a in enumerate(self.possible_agents):
-            if a not in self.agents:
-                continue
-            obs[a] = {
-                "cell": self._coords[st.cells[0, u]].astype(np.int64),
-                "aoi": aoi_view(self.instance, st.ages[0], self.aoi_resolution),
-                "action_mask": np.repeat(legal[u], self.n_clusters).astype(np.int8),
-            }
-        return obs
+        batched = agent_observation(self.sim, self.sim_state, self.aoi_resolution)
+        return {
+            a: {k: v[0, self._index[a]] for k, v in batched.items()}
+            for a in self.possible_agents
+            if a in self.agents
+        }
 
     def _split(self, actions: dict[str, int]) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(actions, dict):

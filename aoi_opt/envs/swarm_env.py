@@ -1,4 +1,4 @@
-"""UAVSwarm-v0: the centralised (C-RL) view of the swarm as one gymnasium environment.
+"""UAVSwarm-v1: the centralised (C-RL) view of the swarm as one gymnasium environment.
 
 Description
 -----------
@@ -9,12 +9,15 @@ cost (problem P1 of the paper, made exact by SPEC). This environment is the view
 paper's centralised learner at the BS: it sees every UAV's cell and the true AoI and picks
 the joint action of all UAVs. The dynamics are :class:`aoi_opt.simulator.SwarmSimulator`
 with batch 1, never re-implemented here, so every number agrees with
-:func:`aoi_opt.plan.evaluate_plan` and :func:`aoi_opt.policy.evaluate_policy`.
+:func:`aoi_opt.plan.evaluate_plan` and :func:`aoi_opt.policy.evaluate_policy`. Every space
+is one-dimensional, so Stable-Baselines3 (``"MultiInputPolicy"``), sb3-contrib's
+MaskablePPO and TorchRL take the environment as it is. ``gymnasium.make_vec`` gives the
+native vector environment over the batched simulator (:mod:`aoi_opt.envs.vector`).
 
 Action space
 ------------
-``MultiDiscrete`` of shape ``(U, 2)`` with rows ``[5, C]``: row ``u`` is ``(move, cluster)``
-of UAV ``u``. Moves 0..4 are N (+j), S (-j), E (+i), W (-i), H (hover)
+``MultiDiscrete([5, C] * U)``, shape ``(2U,)``: entry ``2u`` is UAV u's move, entry
+``2u + 1`` its cluster. Moves 0..4 are N (+j), S (-j), E (+i), W (-i), H (hover)
 (:data:`aoi_opt.geometry.MOVE_NAMES`); clusters are ``0..C-1``. A move off the grid or into
 a no-fly cell is *illegal*: it is taken as hover and reported in ``info["illegal"]``, never
 raised. An action outside the space (wrong shape, move >= 5, cluster >= C) raises
@@ -24,13 +27,15 @@ Observation space
 -----------------
 ``Dict`` of
 
-- ``"cells"``: ``MultiDiscrete`` of shape ``(U, 2)``, rows ``[grid_x, grid_y]``: the cell
-  ``(i, j)`` of each UAV;
+- ``"cells"``: ``MultiDiscrete([grid_x, grid_y] * U)``, shape ``(2U,)``: ``(i_0, j_0, i_1,
+  j_1, ...)``, the cell of each UAV;
 - ``"aoi"``: ``Box(1, A_max, float32)``, the true AoI in frames, shape ``(C,)`` (one age per
   cluster, ``aoi_resolution="cluster"``) or ``(D,)`` (per device, each device carrying the
   age of its cluster, ``aoi_resolution="device"``);
-- ``"action_mask"``: ``MultiBinary((U, 5))``, 1 where the move is legal from the UAV's cell
-  (``instance.grid.legal[cell]``; hover is always legal).
+- ``"action_mask"``: ``MultiBinary(U * (5 + C))``, the mask over the whole action in the
+  layout of MaskablePPO: per UAV its 5 moves (1 where the move is legal from the UAV's cell,
+  ``instance.grid.legal[cell]``; hover is always legal) then its C clusters (always 1).
+  :meth:`UAVSwarmEnv.action_masks` returns the same mask as bool.
 
 Starting state
 --------------
@@ -58,14 +63,16 @@ the end (or before the first reset) raises ``gymnasium.error.ResetNeeded``.
 
 Info
 ----
-``step`` returns ``info`` with ``aoi_term``, ``power_term``, ``cost`` (floats), ``rewards``
-(per-UAV reward, shape (U,)), ``illegal`` (bool, (U,)), ``uav_power`` (power of each UAV's
-service, objective unit, (U,)), ``bs_gain`` (UAV-BS gain, linear, (U,)), ``served`` (bool,
-(C,)) and ``frame`` (frames played). ``reset`` returns ``{"frame": 0}``.
+``step`` and ``reset`` return ``info`` with the same keys: ``aoi_term``, ``power_term``,
+``cost`` (floats), ``rewards`` (per-UAV reward, shape (U,)), ``illegal`` (bool, (U,)),
+``uav_power`` (power of each UAV's service, objective unit, (U,)), ``bs_gain`` (UAV-BS gain,
+linear, (U,)), ``served`` (bool, (C,)) and ``frame`` (frames played). After ``reset`` no frame
+has been played: costs, rewards and powers are 0, nothing is illegal or served, and
+``bs_gain`` is the gain from the start cells.
 
 Arguments
 ---------
-``gymnasium.make("aoi_opt/UAVSwarm-v0", **kwargs)`` or ``UAVSwarmEnv(**kwargs)``:
+``gymnasium.make("aoi_opt/UAVSwarm-v1", **kwargs)`` or ``UAVSwarmEnv(**kwargs)``:
 
 - ``scenario``: preset name (``"paper"``, ``"small"``, ``"tiny"``), path to a TOML file, or a
   :class:`~aoi_opt.scenario.Scenario`; default ``"paper"``;
@@ -83,16 +90,22 @@ The paper, ``age-minimization-uav-swarm.tex`` (Sections II and III-B), as fixed 
 
 Version history
 ---------------
+- v1: the same dynamics, rewards and episode end as v0; one-dimensional spaces so that RL
+  libraries take the environment unwrapped: the action is the (U, 2) action of v0
+  flattened row by row, ``"cells"`` is the (U, 2) cells of v0 flattened the same way, and
+  ``"action_mask"`` covers the whole action, shape ``U * (5 + C)`` instead of the (U, 5) move
+  mask of v0; an ``action_masks()`` method; ``reset`` infos hold the keys of ``step`` infos.
+  v0 is no longer registered (``gymnasium.make`` of it names v1).
 - v0: first version (SPEC model: serve from the new cell, illegal move = hover, ages capped
   at A_max, per-cluster ages).
 
 Examples
 --------
 >>> import gymnasium, aoi_opt
->>> env = gymnasium.make("aoi_opt/UAVSwarm-v0", scenario="small", instance_seed=0, uavs=3)
+>>> env = gymnasium.make("aoi_opt/UAVSwarm-v1", scenario="small", instance_seed=0, uavs=3)
 >>> obs, info = env.reset(seed=0)
->>> obs["cells"].shape, obs["aoi"].shape, obs["action_mask"].shape
-((3, 2), (4,), (3, 5))
+>>> obs["cells"].shape, obs["aoi"].shape, obs["action_mask"].shape, env.action_space.shape
+((6,), (4,), (27,), (6,))
 """
 
 from __future__ import annotations
@@ -102,13 +115,20 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from ..errors import AoiOptError
-from ..geometry import N_MOVES
 from ..instance import Instance, make_instance
 from ..scenario import Scenario
 from ..simulator import StepResult, SwarmSimulator, SwarmState
+from .views import (
+    EnvArgumentError,
+    joint_action_space,
+    joint_info,
+    joint_mask,
+    joint_observation,
+    joint_observation_space,
+    null_result,
+    split_joint_action,
+)
 
 __all__ = [
     "UAVSwarmEnv",
@@ -121,20 +141,6 @@ __all__ = [
 
 AOI_RESOLUTIONS = ("cluster", "device")
 RENDER_MODES = ("ansi",)
-
-
-class EnvArgumentError(AoiOptError):
-    """An environment argument (not a scenario field) or an action is out of range.
-
-    Attributes
-    ----------
-    field : str
-        Name of the argument at fault.
-    """
-
-    def __init__(self, field: str, message: str):
-        self.field = field
-        super().__init__(f"environment argument '{field}': {message}")
 
 
 # ---------------------------------------------------------------------- shared helpers
@@ -202,21 +208,6 @@ def check_render_mode(value: str | None) -> str | None:
     if value is not None and value not in RENDER_MODES:
         raise EnvArgumentError("render_mode", f"got {value!r}; allowed: None, 'ansi'")
     return value
-
-
-def aoi_view(instance: Instance, ages: np.ndarray, resolution: str) -> np.ndarray:
-    """Ages as observed, float32: per cluster, shape (C,), or per device, shape (D,)."""
-    ages = np.asarray(ages)
-    if resolution == "device":
-        ages = ages[instance.cluster_of_device]
-    return ages.astype(np.float32)  # always a fresh array
-
-
-def aoi_box(instance: Instance, resolution: str) -> spaces.Box:
-    """Observation space of the ages: ``Box(1, A_max)`` of shape (C,) or (D,), float32."""
-    s = instance.scenario
-    size = s.n_clusters if resolution == "cluster" else s.devices
-    return spaces.Box(low=1.0, high=float(s.a_max), shape=(size,), dtype=np.float32)
 
 
 def setup_core(env, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides):
@@ -314,21 +305,9 @@ class UAVSwarmEnv(gym.Env):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        s = setup_core(
-            self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides
-        )
-        self.action_space = spaces.MultiDiscrete(
-            np.tile(np.array([N_MOVES, self.n_clusters], dtype=np.int64), (self.n_uavs, 1))
-        )
-        self.observation_space = spaces.Dict(
-            {
-                "cells": spaces.MultiDiscrete(
-                    np.tile(np.array([s.grid_x, s.grid_y], dtype=np.int64), (self.n_uavs, 1))
-                ),
-                "aoi": aoi_box(self.instance, self.aoi_resolution),
-                "action_mask": spaces.MultiBinary((self.n_uavs, N_MOVES)),
-            }
-        )
+        setup_core(self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides)
+        self.action_space = joint_action_space(self.instance)
+        self.observation_space = joint_observation_space(self.instance, self.aoi_resolution)
         self.state: SwarmState | None = None
         self._done = True
 
@@ -343,32 +322,20 @@ class UAVSwarmEnv(gym.Env):
             self.observation_space.seed(seed)
         self.state = self.sim.reset(1)
         self._done = False
-        return self._observation(), {"frame": 0}
+        return self._observation(), joint_info(null_result(self.sim, self.state))
 
     def step(self, action):
-        """Play one frame with ``action`` of shape (U, 2): ``(move, cluster)`` per UAV."""
+        """Play one frame with ``action`` of shape (2U,): ``[move_0, cluster_0, move_1, ...]``."""
         if self.state is None or self._done:
             raise gym.error.ResetNeeded(
                 "call reset() before step(): the episode has not started or has ended"
             )
-        moves, clusters = self._split(action)
-        out: StepResult = self.sim.step(self.state, moves[None], clusters[None])
+        moves, clusters = split_joint_action(np.asarray(action)[None], self.n_uavs, self.n_clusters)
+        out: StepResult = self.sim.step(self.state, moves, clusters)
         self.state = out.state
-        frame = int(out.state.frame[0])
-        truncated = frame >= self.horizon
+        truncated = bool(out.done[0])
         self._done = truncated
-        info = {
-            "aoi_term": float(out.aoi_term[0]),
-            "power_term": float(out.power_term[0]),
-            "cost": float(out.cost[0]),
-            "rewards": out.rewards[0].copy(),
-            "illegal": out.illegal[0].copy(),
-            "uav_power": out.uav_power[0].copy(),
-            "bs_gain": out.bs_gain[0].copy(),
-            "served": out.served[0].copy(),
-            "frame": frame,
-        }
-        return self._observation(), -float(out.cost[0]), False, truncated, info
+        return self._observation(), -float(out.cost[0]), False, truncated, joint_info(out)
 
     def render(self) -> str | None:
         """The ``"ansi"`` text picture of the current state (None if ``render_mode`` is None)."""
@@ -379,41 +346,13 @@ class UAVSwarmEnv(gym.Env):
         return render_ansi(self.instance, state.cells[0], state.ages[0], int(state.frame[0]))
 
     # ------------------------------------------------------------------ helpers
-    def legal_mask(self) -> np.ndarray:
-        """Legal moves of each UAV from its current cell, int8, shape (U, 5)."""
+    def action_masks(self) -> np.ndarray:
+        """Mask over the whole action, bool, shape (U * (5 + C),) (sb3-contrib's MaskablePPO
+        calls this; the layout is that of ``obs["action_mask"]``)."""
         if self.state is None:
             raise gym.error.ResetNeeded("call reset() first")
-        return self.sim.legal_moves(self.state)[0].astype(np.int8)
+        return joint_mask(self.sim.legal_moves(self.state), self.n_clusters)[0]
 
     def _observation(self) -> dict[str, np.ndarray]:
-        cells = self.state.cells[0]
-        return {
-            "cells": self._coords[cells].astype(np.int64),
-            "aoi": aoi_view(self.instance, self.state.ages[0], self.aoi_resolution),
-            "action_mask": self.sim.legal_moves(self.state)[0].astype(np.int8),
-        }
-
-    def _split(self, action) -> tuple[np.ndarray, np.ndarray]:
-        try:
-            a = np.asarray(action)
-            if a.dtype.kind not in "iu" and not (
-                a.dtype.kind == "f" and np.array_equal(a, np.round(a))
-            ):
-                raise ValueError
-            a = a.astype(np.int64)
-        except (TypeError, ValueError):
-            raise EnvArgumentError(
-                "action", f"got {action!r}; need integers of shape ({self.n_uavs}, 2)"
-            ) from None
-        if a.shape != (self.n_uavs, 2):
-            raise EnvArgumentError(
-                "action", f"has shape {a.shape}; need ({self.n_uavs}, 2) = (move, cluster) per UAV"
-            )
-        moves, clusters = a[:, 0], a[:, 1]
-        if moves.min() < 0 or moves.max() >= N_MOVES:
-            raise EnvArgumentError("action", f"moves {moves.tolist()} must lie in [0, 4]")
-        if clusters.min() < 0 or clusters.max() >= self.n_clusters:
-            raise EnvArgumentError(
-                "action", f"clusters {clusters.tolist()} must lie in [0, {self.n_clusters - 1}]"
-            )
-        return moves, clusters
+        obs = joint_observation(self.sim, self.state, self.aoi_resolution)
+        return {k: v[0] for k, v in obs.items()}
