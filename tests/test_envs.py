@@ -93,6 +93,11 @@ def test_make_after_import_aoi_opt():
     env.close()
 
 
+def test_v0_is_retired_and_names_v1():
+    with pytest.warns(DeprecationWarning), pytest.raises(gymnasium.error.DeprecatedEnv, match="v1"):
+        gymnasium.make("aoi_opt/UAVSwarm-v0", scenario="small")
+
+
 @pytest.mark.parametrize("kwargs", CONFIG_KW, ids=CONFIG_IDS)
 def test_gymnasium_check_env(kwargs):
     env = gymnasium.make(ENV_ID, **kwargs)
