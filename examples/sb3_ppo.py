@@ -36,19 +36,15 @@ def main(argv: list[str] | None = None) -> dict:
     env_kwargs = {"scenario": args.scenario, "instance_seed": args.instance_seed}
     if args.n_envs == 1:
         env = gym.make("aoi_opt/UAVSwarm-v1", **env_kwargs)
+        instance = env.unwrapped.instance
     else:
         env = make_sb3_vec_env(args.n_envs, **env_kwargs)
+        instance = env.venv.instance
     extra = {} if args.n_steps is None else {"n_steps": args.n_steps}
     model = ALGOS[args.algo]("MultiInputPolicy", env, seed=args.seed, verbose=0, **extra)
     model.learn(total_timesteps=args.steps)
 
-    policy = sb3_policy(model, name=f"sb3-{args.algo}")
-    return compare(
-        policy,
-        env.unwrapped.instance if args.n_envs == 1 else env.venv.instance,
-        episodes=args.episodes,
-        seed=args.seed,
-    )
+    return compare(sb3_policy(model, name=f"sb3-{args.algo}"), instance, args.episodes, args.seed)
 
 
 if __name__ == "__main__":
