@@ -64,7 +64,7 @@ from .errors import AoiOptError
 from .instance import Instance
 from .references import BOUND, ReferenceResult
 
-__all__ = ["trajectory_lagrangian", "trajectory_bound"]
+__all__ = ["trajectory_lagrangian", "trajectory_bound", "lagrangian_potentials"]
 
 
 def _data(instance: Instance):
@@ -224,3 +224,41 @@ def trajectory_bound(
             "multipliers": best_mu.tolist(),
         },
     )
+
+
+def lagrangian_potentials(instance: Instance, multipliers) -> tuple[np.ndarray, np.ndarray]:
+    """Cost-to-go of the two subproblems of ``L(mu)``, for the window decomposition bound.
+
+    Returns
+    -------
+    age_value : ndarray, shape (T + 1, C, A_max + 1)
+        ``[t, k, a]``: least cost (summed units) of cluster k's age problem over frames
+        ``t + 1..T`` from age a after frame t (column 0 unused, 0; row T is 0).
+    cell_value : ndarray, shape (T + 1, n_cells)
+        ``[t, c]``: least reduced cost of one UAV's path over frames ``t + 1..T`` from cell c
+        (``inf`` on no-fly cells; row T is 0).
+    """
+    s, grid, power, w, _, _ = _data(instance)
+    mu = np.asarray(multipliers, dtype=float)
+    if mu.shape != (s.horizon, s.n_clusters) or not np.isfinite(mu).all() or (mu < 0).any():
+        raise AoiOptError(
+            f"multipliers must be a ({s.horizon}, {s.n_clusters}) array of finite values >= 0"
+        )
+    T, C, A = s.horizon, s.n_clusters, s.a_max
+    nxt_age = np.minimum(np.arange(2, A + 2), A) - 1  # skip: age index a -> next index
+    age_value = np.zeros((T + 1, C, A + 1))
+    value = np.zeros((C, A))
+    reduced = power[None, :, :] - mu[:, None, :]
+    stage = reduced.min(axis=2)  # (T, n_cells)
+    cell_value = np.zeros((T + 1, grid.n_cells))
+    cells = np.zeros(grid.n_cells)
+    for t in range(T - 1, -1, -1):
+        skip = w[:, None] * (nxt_age + 1)[None, :] + value[:, nxt_age]
+        serve = (w + mu[t] + value[:, 0])[:, None]
+        value = np.minimum(skip, serve)
+        age_value[t, :, 1:] = value
+        arrive = stage[t][grid.next_cell] + cells[grid.next_cell]
+        arrive[~grid.legal] = np.inf
+        cells = arrive.min(axis=1)
+        cell_value[t] = cells
+    return age_value, cell_value

@@ -70,6 +70,7 @@ from .references import (
 )
 
 __all__ = [
+    "FreeStart",
     "MAX_VARIABLES",
     "MilpModel",
     "MilpVariables",
@@ -191,6 +192,31 @@ class MilpVariables:
         return self.x[self.model.blocks[name]]
 
 
+@dataclass(frozen=True, eq=False)
+class FreeStart:
+    """A window start state left to the model: the states it may take and their prices.
+
+    Attributes
+    ----------
+    cells : ndarray of bool, shape (n_cells,)
+        Cells a UAV may start in (allowed cells only).
+    ages : ndarray of bool, shape (C, A_max + 1)
+        Ages each cluster may start at (column 0 False).
+    age_cap : ndarray of int, shape (A_max + 1,)
+        At most ``age_cap[a]`` clusters start at age a (0: no cap).
+    cell_cost : ndarray of float, shape (n_cells,)
+        Cost (summed units) of one UAV starting in each cell.
+    age_cost : ndarray of float, shape (C, A_max + 1)
+        Cost (summed units) of cluster k starting at age a.
+    """
+
+    cells: np.ndarray
+    ages: np.ndarray
+    age_cap: np.ndarray
+    cell_cost: np.ndarray
+    age_cost: np.ndarray
+
+
 # ---------------------------------------------------------------------- size and data
 def _check_window(instance: Instance, start_cells, ages0, horizon):
     s = instance.scenario
@@ -213,6 +239,27 @@ def _check_window(instance: Instance, start_cells, ages0, horizon):
         and bool((ages == s.a_init).all())
     )
     return cells, ages, horizon, full
+
+
+def _check_end(instance: Instance, end_cells, terminal_cost):
+    """Validate the window's end conditions; the UAV count per cell at the end, or None."""
+    s = instance.scenario
+    grid = instance.grid
+    if terminal_cost is not None:
+        tc = np.asarray(terminal_cost, dtype=float)
+        if tc.shape != (s.n_clusters, s.a_max + 1) or not np.isfinite(tc).all():
+            raise AoiOptError(
+                f"terminal_cost: need a finite ({s.n_clusters}, {s.a_max + 1}) array,"
+                f" got shape {tc.shape}"
+            )
+    if end_cells is None:
+        return None
+    cells = np.asarray(end_cells, dtype=np.int64)
+    if cells.shape != (s.uavs,):
+        raise AoiOptError(f"end_cells: need {s.uavs} flat cells, got shape {cells.shape}")
+    if cells.min() < 0 or cells.max() >= grid.n_cells or not grid.allowed[cells].all():
+        raise AoiOptError(f"end_cells: every cell must be an allowed cell in [0, {grid.n_cells})")
+    return np.bincount(cells, minlength=grid.n_cells).astype(float)
 
 
 def _reach_times(grid, start_cells) -> np.ndarray:
@@ -250,6 +297,10 @@ def build_model(
     ages0: np.ndarray | None = None,
     horizon: int | None = None,
     binary_ages: bool = True,
+    end_cells: np.ndarray | None = None,
+    terminal_cost: np.ndarray | None = None,
+    end_cell_cost: np.ndarray | None = None,
+    free_start: FreeStart | None = None,
 ) -> MilpModel:
     """Assemble the sparse model of P1 (or of a window of it, for receding-horizon use).
 
@@ -269,23 +320,49 @@ def build_model(
         services ``s`` are, but HiGHS proves optimality faster with them declared (on the
         ``small`` preset, 2.4 s instead of 3.4 s at T = 12 and 5.4 s instead of 20 s at
         T = 20, on a shared 2-core machine). Without it only ``n``, ``y``, ``s`` are integer.
+    end_cells : array of int, shape (U,), optional
+        Flat cells the UAVs must occupy after the window's last move, as a multiset (UAVs
+        are interchangeable): the window then joins a fixed rest of a plan
+        (:mod:`aoi_opt.lns`).
+    terminal_cost : array of float, shape (C, A_max + 1), optional
+        Cost (summed-objective units, i.e. not divided by the horizon) of cluster k ending
+        the window at age a, added to the objective: the age cost a fixed rest of a plan
+        pays for that terminal age. Column 0 is unused.
+    end_cell_cost : array of float, shape (n_cells,), optional
+        Cost (summed units) of one UAV ending the window in each cell.
+    free_start : FreeStart, optional
+        Let the model choose the window's start state (UAV cells and cluster ages) among the
+        states it allows, at its prices (:class:`FreeStart`); ``start_cells`` and ``ages0``
+        are then ignored. Used by the window decomposition bound (:mod:`aoi_opt.window_bound`).
     """
     s = instance.scenario
     grid = instance.grid
     cells0, ages0, T, full = _check_window(instance, start_cells, ages0, horizon)
+    end_count = _check_end(instance, end_cells, terminal_cost)
+    full = full and end_count is None and terminal_cost is None
+    full = full and end_cell_cost is None and free_start is None
     U, C, A = s.uavs, s.n_clusters, s.a_max
     n_cells = grid.n_cells
     w = instance.cluster_weights
     power = instance.service_power * (s.zeta / s.devices)  # (n_cells, C): cost of one service
 
     # ---- data: legal edges, the frame each cell becomes reachable, reachable ages
-    reach = _reach_times(grid, cells0)
+    fs = free_start
+    reach = _reach_times(grid, cells0 if fs is None else np.flatnonzero(fs.cells))
     src_all, mv_all = np.nonzero(grid.legal & grid.allowed[:, None])
     # age_ok[t, k, a]: age a possible at frame t (after its update), t = 0..T
     tt = np.arange(T + 1)[:, None, None]
     aa = np.arange(A + 1)[None, None, :]
-    never = np.minimum(ages0[None, :, None] + tt, A)
-    age_ok = ((aa >= 1) & (aa <= np.minimum(tt, A))) | (aa == never)
+    if fs is None:
+        never = np.minimum(ages0[None, :, None] + tt, A)
+        age_ok = ((aa >= 1) & (aa <= np.minimum(tt, A))) | (aa == never)
+    else:  # from the allowed start ages: served -> 1, unserved -> min(a + 1, A)
+        age_ok = np.zeros((T + 1, C, A + 1), dtype=bool)
+        age_ok[0] = fs.ages
+        for t in range(1, T + 1):
+            age_ok[t, :, 1] = True
+            age_ok[t, :, 2:] |= age_ok[t - 1, :, 1:A]
+            age_ok[t, :, A] |= age_ok[t - 1, :, A]
 
     # ---- variables: columns of each block
     col = 0
@@ -316,7 +393,15 @@ def build_model(
     col = q_block.stop
     r_index[tq, kq, aq] = col + np.arange(tq.size)
     r_block = slice(col, col + tq.size)
-    n_vars = r_block.stop
+    col = r_block.stop
+    if fs is not None:  # the start state's columns: UAVs per start cell, one age per cluster
+        v_cells = np.flatnonzero(fs.cells)
+        v_block = slice(col, col + v_cells.size)
+        col = v_block.stop
+        xk, xa = np.nonzero(fs.ages)
+        x_block = slice(col, col + xk.size)
+        col = x_block.stop
+    n_vars = col
 
     # per-column index tables of the n and y blocks
     tn, srcn, mvn = np.nonzero(n_index >= 0)
@@ -353,8 +438,14 @@ def build_model(
     flow_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
     tf, cf = np.nonzero(np.arange(T)[:, None] >= reach[None, :])
     supply = np.where(tf == 0, np.bincount(cells0, minlength=n_cells)[cf], 0)
+    if fs is not None:
+        supply = np.zeros(tf.size)
     first = add_rows(tf.size, supply, supply)
     flow_row[tf, cf] = first + np.arange(tf.size)
+    if fs is not None:  # the UAVs that start in c leave it at frame 1; U of them in all
+        put(flow_row[0, v_cells], np.arange(v_block.start, v_block.stop), -1.0)
+        first = add_rows(1, float(U), float(U))
+        put(np.full(v_cells.size, first), np.arange(v_block.start, v_block.stop), 1.0)
     put(flow_row[tn - 1, srcn], jn, 1.0)
     arrive = tn <= T - 1
     put(flow_row[tn[arrive], dstn[arrive]], jn[arrive], -1.0)
@@ -381,14 +472,32 @@ def build_model(
     #     t-1 by a service (a = 1) or an unserved transition (min(a' + 1, A) = a); at t = 1
     #     it is the initial age.
     age_row = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
-    rhs = (tq == 1).astype(float)
+    rhs = (tq == 1).astype(float) if fs is None else np.zeros(tq.size)
     first = add_rows(tq.size, rhs, rhs)
     age_row[tq, kq, aq] = first + np.arange(tq.size)
+    if fs is not None:  # the start age of each cluster feeds its age flow at frame 1
+        jx = np.arange(x_block.start, x_block.stop)
+        put(age_row[1, xk, xa], jx, -1.0)
+        first = add_rows(C, 1.0, 1.0)  # one start age per cluster
+        put(first + xk, jx, 1.0)
+        capped = np.flatnonzero(fs.age_cap > 0)
+        if capped.size:  # at most age_cap[a] clusters start at age a
+            first = add_rows(capped.size, -np.inf, fs.age_cap[capped].astype(float))
+            pos = np.full(A + 1, -1)
+            pos[capped] = np.arange(capped.size)
+            keep = pos[xa] >= 0
+            put(first + pos[xa[keep]], jx[keep], 1.0)
     put(age_row[tq, kq, aq], jq, 1.0)
     put(age_row[tq, kq, aq], jr, 1.0)
     inner = tq <= T - 1
     put(age_row[tq[inner] + 1, kq[inner], 1], jq[inner], -1.0)
     put(age_row[tq[inner] + 1, kq[inner], np.minimum(aq[inner] + 1, A)], jr[inner], -1.0)
+
+    # (6) Optional terminal cells: the UAVs arriving in each cell at frame T.
+    if end_count is not None:
+        last = tn == T
+        first = add_rows(n_cells, end_count, end_count)
+        put(first + dstn[last], jn[last], 1.0)
 
     rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
     if (rows_a < 0).any():  # pragma: no cover - a pruning bug, never an input error
@@ -405,6 +514,17 @@ def build_model(
     c[y_block] = power[cy3, ky3] / T
     c[q_block] = w[kq] * 1.0 / T
     c[r_block] = w[kq] * np.minimum(aq + 1, A) / T
+    if terminal_cost is not None:  # the age after frame T: 1 if served, else min(a + 1, A)
+        tc = np.asarray(terminal_cost, dtype=float)
+        at_end = tq == T
+        c[jq[at_end]] += tc[kq[at_end], 1] / T
+        c[jr[at_end]] += tc[kq[at_end], np.minimum(aq[at_end] + 1, A)] / T
+    if end_cell_cost is not None:
+        last = tn == T
+        c[jn[last]] += np.asarray(end_cell_cost, dtype=float)[dstn[last]] / T
+    if fs is not None:
+        c[v_block] = fs.cell_cost[v_cells] / T
+        c[x_block] = fs.age_cost[xk, xa] / T
 
     # ---- bounds and integrality
     col_lo = np.zeros(n_vars)
@@ -412,8 +532,14 @@ def build_model(
     col_hi[n_block] = U
     col_hi[y_block] = U
     integer = np.zeros(n_vars, dtype=bool)
+    blocks = {"n": n_block, "y": y_block, "s": s_block, "q": q_block, "r": r_block}
+    if fs is not None:
+        col_hi[v_block] = U
+        blocks.update(start_cells=v_block, start_ages=x_block)
     if not relax:
         integer[n_block] = integer[y_block] = integer[s_block] = True
+        if fs is not None:
+            integer[v_block] = integer[x_block] = True
         if binary_ages:
             integer[q_block] = integer[r_block] = True
     return MilpModel(
@@ -425,7 +551,7 @@ def build_model(
         col_lo=col_lo,
         col_hi=col_hi,
         integer=integer,
-        blocks={"n": n_block, "y": y_block, "s": s_block, "q": q_block, "r": r_block},
+        blocks=blocks,
         n_index=n_index,
         y_index=y_index,
         s_index=s_index,
@@ -735,8 +861,9 @@ def solve_milp(
     max_variables : int
         Refuse instances whose estimated model is larger.
     **window
-        ``start_cells``, ``ages0``, ``horizon`` of :func:`build_model` (receding horizon);
-        the objective of a window result is the model's, not a replay.
+        ``start_cells``, ``ages0``, ``horizon``, ``end_cells``, ``terminal_cost`` of
+        :func:`build_model` (receding horizon, neighbourhood search); the objective of a
+        window result is the model's, not a replay.
 
     Returns
     -------
