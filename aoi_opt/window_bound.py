@@ -26,15 +26,19 @@ after ``t_i`` frames: UAV cells within ``t_i`` moves of a start cell; cluster ag
 (never served), with at most U clusters at each age ``a <= min(t_i, A_max - 1)`` (they
 were all served at the one frame ``t_i - a + 1``, which serves at most U clusters).
 Enlarging the set can only lower ``M_i``, so the bound stays valid. Where HiGHS stops
-before proving ``M_i`` optimal, its proven dual bound (``<= M_i``) is used instead, so every
-term is a proven lower bound whatever the time limit.
+before proving ``M_i`` optimal, its proven dual bound (``<= M_i``) is used instead, or the
+Lagrangian's share of the window (below) where that is larger, so every term is a proven
+lower bound whatever the time limit.
 
 The prices are separable, ``phi_i(x) = sum_u V_i(c_u) + sum_k W_{i,k}(a_k)``, taken from the
 trajectory Lagrangian (:mod:`aoi_opt.lagrangian`) with multipliers ``mu``: ``V_i`` and
 ``W_i`` are the cost-to-go of its path and age problems from frame ``t_i``
 (:func:`~aoi_opt.lagrangian.lagrangian_potentials`). With these prices the Lagrangian
 restricted to window i is worth exactly 0 for ``i >= 1`` and ``T L(mu)`` summed for window
-0, and each window MILP is at least its Lagrangian, so the bound is at least ``L(mu)``
+0, and each window MILP is at least its Lagrangian (weak duality inside the window: the
+window's rows (C) dualised with the same ``mu`` give a relaxation of ``M_i`` whose value,
+by the dynamic programmes behind the prices, is that share), so the bound is at least
+``L(mu)``
 (to solver tolerance); it is larger by what integrality within the windows adds. Any
 other prices would be valid too (they only change the strength).
 
@@ -178,8 +182,11 @@ def window_bound(
         if time_limit is not None:
             left = (time_limit - (time.perf_counter() - start)) / (m - i)
         value, status = _window_value(model, left, rel_gap, threads)
-        if value is None:  # no proof from the solver: the Lagrangian's own share is valid
-            value = lag * s.horizon if i == 0 else 0.0
+        # The Lagrangian's share of the window is a proven bound on M_i too (docstring); a
+        # solver stopped before its root LP may prove less.
+        share = lag * s.horizon if i == 0 else 0.0
+        if value is None or value < share:
+            value = share
             status += " (Lagrangian share used)"
         total += value
         rows.append({"frames": [t0, t1], "value": value / s.horizon, "status": status})

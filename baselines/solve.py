@@ -14,7 +14,7 @@ from aoi_opt.bounds import scheduling_bound
 from aoi_opt.dp import solve_dp
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
-from aoi_opt.milp import solve_lp_relaxation, solve_milp
+from aoi_opt.milp import MAX_VARIABLES, solve_lp_relaxation, solve_milp
 from aoi_opt.plan import Plan, evaluate_plan
 from aoi_opt.references import FEASIBLE, ReferenceResult
 
@@ -53,11 +53,13 @@ def solve(
     time_limit: float | None = None,
     gap: float | None = None,
     threads: int = 1,
+    max_variables: int = MAX_VARIABLES,
 ) -> ReferenceResult:
     """Run ``method`` (one of :data:`METHODS`) on ``instance``.
 
     ``time_limit`` (s) and ``gap`` (relative) apply to the MILP and, per window, to ``mpc``;
-    the MILP is warm-started from the greedy plan.
+    the MILP is warm-started from the greedy plan and refuses models above ``max_variables``
+    estimated variables.
     """
     if method not in METHODS:
         raise AoiOptError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
@@ -69,6 +71,7 @@ def solve(
             rel_gap=1e-9 if gap is None else gap,
             threads=threads,
             warm_start=warm,
+            max_variables=max_variables,
         )
     if method == "dp":
         return solve_dp(instance)

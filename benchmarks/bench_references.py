@@ -14,6 +14,13 @@ branch-and-bound nodes, and the status. ``--warm`` also solves each case warm-st
 the greedy planner's plan. Usage::
 
     python benchmarks/bench_references.py [--cases small-T12 ...] [--warm] [--time-limit 120]
+
+``--certify U [U ...]`` prints, instead, the certified references at the paper's scale (the
+``paper`` preset at U UAVs, seed 0): every plan and bound that ``aoi-opt certify`` computes
+within ``--certify-time`` seconds (default 600), with its value and seconds, then the best
+plan, the best bound and the certified gap ``(plan - bound) / plan``::
+
+    nice -n 10 python benchmarks/bench_references.py --certify 3 10 [--certify-time 600]
 """
 
 from __future__ import annotations
@@ -54,7 +61,14 @@ def main(argv=None):
     parser.add_argument("--backend", default="highs", choices=["highs", "cvxpy"])
     parser.add_argument("--warm", action="store_true", help="also warm-start from greedy")
     parser.add_argument("--no-paper", action="store_true", help="skip the paper-scale table")
+    parser.add_argument(
+        "--certify", type=int, nargs="+", metavar="U", help="certify the paper preset at U UAVs"
+    )
+    parser.add_argument("--certify-time", type=float, default=600.0, metavar="S")
     args = parser.parse_args(argv)
+    if args.certify:
+        certify_table(args.certify, args.certify_time, args.threads)
+        return
 
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
@@ -165,6 +179,31 @@ def paper_table() -> None:
         print(
             f"{method:<18} {value:>9.5f}  {100 * (value - bound) / bound:>+7.2f}%"
             f"  ({time.perf_counter() - t0:.1f} s)",
+            flush=True,
+        )
+
+
+def certify_table(uavs: list[int], seconds: float, threads: int) -> None:
+    """Certified references at paper scale: each step's plan or bound, then the certificate."""
+    from aoi_opt.certify import certify
+
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"# certify, paper preset, seed 0, budget {seconds:.0f} s, HiGHS threads {threads},"
+        f" {os.cpu_count()} cores, load average {load:.2f} (shared machine)"
+    )
+    print(f"{'U':>3} {'method':<18} {'plan':>9} {'bound':>9} {'time s':>7}")
+    for u in uavs:
+        inst = make_instance(Scenario.preset("paper", uavs=u), seed=0)
+        res = certify(inst, time_limit=seconds, threads=threads)
+        for step in res.extra["steps"]:
+            plan = f"{step['objective']:.5f}" if "objective" in step else ""
+            bound = f"{step['bound']:.5f}" if "bound" in step else ""
+            print(f"{u:>3} {step['method']:<18} {plan:>9} {bound:>9} {step['seconds']:>7.1f}")
+        print(
+            f"{u:>3} {'certificate':<18} {res.objective:>9.5f} {res.bound:>9.5f}"
+            f" {res.solve_time_s:>7.1f}  gap {100 * res.gap:.2f}%"
+            f" (plan: {res.extra['plan_method']}; bound: {res.extra['bound_method']})",
             flush=True,
         )
 
