@@ -1,8 +1,9 @@
 """Every method a study compares: its task, its kind, and how figures and tables show it.
 
 Kinds: ``learner`` (a DQN scheme of :mod:`rl`, trained per seed), ``policy`` (a planner or
-baseline of the policy registry), ``exact`` (the MILP optimum) and ``bound`` (a proven lower
-bound). A study lists method names; :func:`method` looks one up.
+baseline of the policy registry), ``exact`` (the MILP optimum), ``bound`` (a proven lower
+bound) and ``certified`` (a band from a proven lower bound to a replayed plan, between which
+the optimum of P1 lies: :func:`aoi_opt.certify.certify`). A study lists method names; :func:`method` looks one up.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ class Method:
     label : str
         Name in figures and tables.
     kind : str
-        ``learner``, ``policy``, ``exact`` or ``bound``.
+        ``learner``, ``policy``, ``exact``, ``bound`` or ``certified``.
     task : str
         The :data:`studies.tasks.TASKS` entry that runs it.
     color, marker, linestyle : str
@@ -71,6 +72,9 @@ METHODS: dict[str, Method] = {
         Method(
             "scheduling-bound", "Scheduling bound", "bound", "scheduling-bound", "gray", "_", "-."
         ),
+        Method(
+            "certified", "Optimum lies in (certified)", "certified", "certified", "black", "", "-"
+        ),  # fmt: skip
     )
 }
 LEARNERS = tuple(n for n, m in METHODS.items() if m.kind == "learner")

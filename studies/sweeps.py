@@ -52,6 +52,7 @@ _RATE_METHODS = (
     "greedy",
     "mpc",
     "scheduling-bound",
+    "certified",
 )
 _UAV_METHODS = (
     "c-rl",
@@ -63,6 +64,7 @@ _UAV_METHODS = (
     "graph",
     "mpc",
     "scheduling-bound",
+    "certified",
 )
 _QUICK_MPC = {"window": 3, "replan_every": 3, "time_limit": 2.0}
 
@@ -76,10 +78,14 @@ class _SweepBudget(Budget):
     eval_episodes: int = 100
     mpc_options: dict = field(default_factory=dict)
     dqn: dict = field(default_factory=dict)
+    #: Seconds of ``aoi-opt certify`` per instance for the certified band (quick: 5 s).
+    certify_time: float = 300.0
 
     def validate(self) -> None:
         super().validate()
         check_methods(self.methods, allowed=self.ALLOWED)
+        if not self.certify_time > 0:
+            raise AoiOptError(f"budget certify_time: got {self.certify_time}; must be > 0 s")
         if not isinstance(self.mpc_options, dict):
             raise AoiOptError(
                 "budget mpc_options: must be a JSON object of RecedingHorizon options"
@@ -103,6 +109,7 @@ class RateBudget(_SweepBudget):
         "eval_episodes": 20,
         "mpc_options": _QUICK_MPC,
         "dqn": QUICK_DQN,
+        "certify_time": 5.0,
     }
 
     def validate(self) -> None:
@@ -135,6 +142,7 @@ class UavBudget(_SweepBudget):
         "mpc_options": _QUICK_MPC,
         "crl_uavs": (1, 2),
         "dqn": QUICK_DQN,
+        "certify_time": 5.0,
     }
 
     def validate(self) -> None:
@@ -178,6 +186,8 @@ class _Sweep(Study):
                         params["episodes"] = budget.eval_episodes if m.seeded else 1
                         if name == "mpc" and budget.mpc_options:
                             params["options"] = dict(budget.mpc_options)
+                    elif m.kind == "certified":
+                        params["time_limit"] = float(budget.certify_time)
                     out.append(Cell.make(self.name, f"{name}/{where}/s{s}", m.task, **params))
         return out
 
@@ -226,6 +236,10 @@ class _Sweep(Study):
         for ax, (title, filt) in zip(axes[0], panels, strict=True):
             for name in budget.methods:
                 m = METHODS[name]
+                if m.kind == "certified":  # a band on P1 only: it certifies P1, not the AoI
+                    if metric == "objective":
+                        self._band(ax, points, name, filt)
+                    continue
                 field_name = metric
                 label = m.label
                 if m.kind == "bound":
@@ -260,6 +274,17 @@ class _Sweep(Study):
     def _mark_paper(self, ax, filt, budget) -> None:
         pass
 
+    def _band(self, ax, points, name, filt) -> None:
+        """The certified band: from the mean proven bound to the mean best plan's P1."""
+        m = METHODS[name]
+        xs, low, _, _ = _series(points, name, "bound", filt)
+        xs_plan, high, _, _ = _series(points, name, "objective", filt)
+        if not xs or xs != xs_plan:
+            return
+        ax.fill_between(xs, low, high, color=m.color, alpha=0.25, lw=0, label=m.label)
+        ax.plot(xs, low, color=m.color, lw=0.8, ls=":")
+        ax.plot(xs, high, color=m.color, lw=0.8, ls=":")
+
     def _tables(self, points, budget):
         """The CLI table (average AoI) and the markdown tables (average AoI, then P1)."""
         aoi = self._metric_table(points, budget, "average_aoi", "bound_aoi")
@@ -283,11 +308,22 @@ class _Sweep(Study):
         for key in sorted(points["settings"], key=self._order(budget)):
             row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
             for name in budget.methods:
+                if METHODS[name].kind == "certified":
+                    row.append(self._band_cell(points, key, name, metric))
+                    continue
                 field_name = bound_metric if METHODS[name].kind == "bound" else metric
                 st = summary(points["values"].get((key, name, field_name), []))
                 row.append("n/a" if st["n"] == 0 else _pm(st["mean"], st["ci95"]))
             rows.append(row)
         return markdown_table(headers, rows)
+
+    def _band_cell(self, points, key, name, metric) -> str:
+        """``[bound, plan]`` of P1 (means over seeds), or n/a (the AoI table, missing cells)."""
+        low = points["values"].get((key, name, "bound"), [])
+        high = points["values"].get((key, name, "objective"), [])
+        if metric != "objective" or not low or not high:
+            return "n/a"
+        return f"[{np.mean(low):.4g}, {np.mean(high):.4g}]"
 
     def _paper_section(self, points, budget) -> str:
         return ""
@@ -316,7 +352,9 @@ def _doc_summary(budget) -> str:
         f" seed); learners trained for {budget.episodes} episodes ({budget.envs} in parallel),"
         f" greedy policy scored; random walk scored over {budget.eval_episodes} episodes."
         " Bands: 95% confidence interval of the mean over seeds. Bound: scheduling bound"
-        " (with zeta = 0 for the average AoI)."
+        " (with zeta = 0 for the average AoI). Certified: the optimum of P1 lies between the"
+        " best proven bound and the best replayed plan of `aoi-opt certify`"
+        f" ({budget.certify_time:g} s per instance), means over seeds; drawn on the P1 figure."
     )
 
 

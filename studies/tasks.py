@@ -250,6 +250,33 @@ def bound_task(params: dict) -> dict:
     }
 
 
+def certify_task(params: dict) -> dict:
+    """Certified band of P1: best plan and best proven bound, ``instance``, ``time_limit``.
+
+    ``objective`` and ``bound`` bracket the optimum of P1; ``plan_average_aoi`` is the best
+    plan's average AoI (a value some plan reaches, not a bound, so not named ``average_aoi``).
+    """
+    from aoi_opt.certify import certify
+
+    inst = build_instance(params["instance"])
+    res = certify(
+        inst,
+        time_limit=float(params.get("time_limit", 600.0)),
+        threads=int(params.get("threads", 1)),
+    )
+    return {
+        **_about(inst),
+        "status": res.status,
+        "objective": res.objective,
+        "bound": res.bound,
+        "gap": res.gap,
+        "plan_method": res.extra["plan_method"],
+        "bound_method": res.extra["bound_method"],
+        "plan_average_aoi": evaluate_plan(inst, res.plan).average_aoi,
+        "solve_time_s": res.solve_time_s,
+    }
+
+
 def complexity_task(params: dict) -> dict:
     """One Table II row: ``method`` (a scheme or ``random-walk``), ``instance``, ``repeats``."""
     import torch
@@ -278,5 +305,6 @@ TASKS = {
     "milp": milp_task,
     "lp": lp_task,
     "scheduling-bound": bound_task,
+    "certified": certify_task,
     "complexity": complexity_task,
 }

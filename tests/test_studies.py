@@ -323,3 +323,24 @@ def test_cli_unknown_study_is_one_line_error(capsys, study_cli):
     assert status == 2
     assert err.count("\n") == 1 and err.startswith("aoi-opt: error: unknown study 'no-such-study'")
     assert "optimality-gap" in err and "Traceback" not in err
+
+
+def test_sweep_draws_the_certified_band_on_p1(tmp_path):
+    budget = (("preset", "tiny"), ("uavs", [1, 2]), ("methods", ["greedy", "certified"]),
+              ("eval_episodes", 2))  # fmt: skip
+    outcome = run_study("fig-uavs", StudyOptions(quick=True, seeds=1, budget=budget), tmp_path,
+                        jobs=1, progress=False, log=lambda s: None)  # fmt: skip
+    assert not outcome.summary.failed, outcome.summary.failed
+    rows = {r["method"]: r for r in csv.DictReader((tmp_path / "cells.csv").open())}
+    band = [
+        r for r in csv.DictReader((tmp_path / "cells.csv").open()) if r["method"] == "certified"
+    ]
+    assert len(band) == 2 and rows
+    for r in band:  # the band brackets the optimum: bound <= plan, and greedy is above it
+        assert float(r["bound"]) <= float(r["objective"]) + 1e-9
+    _, p1_part = outcome.report.markdown.split("P1 objective (average AoI + power term)")
+    line = next(x for x in p1_part.splitlines() if x.startswith("| 1 |"))
+    cell = line.strip("|").split("|")[2].strip()
+    low, high = (float(v) for v in cell.strip("[]").split(","))
+    assert low <= high
+    assert (tmp_path / "fig-uavs-p1.png").exists()
