@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_bounds import exact_optimum, random_tiny_scenarios
 
 from aoi_opt import Scenario, make_instance
 from aoi_opt.bounds import scheduling_bound
 from aoi_opt.errors import AoiOptError
 from aoi_opt.lagrangian import trajectory_bound, trajectory_lagrangian
 from aoi_opt.milp import solve_lp_relaxation, solve_milp
-from tests.test_bounds import exact_optimum, random_tiny_scenarios
 
 N_RANDOM = 16
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_bounds import exact_optimum, random_tiny_scenarios
 
 from aoi_opt import Scenario, make_instance
 from aoi_opt.errors import AoiOptError
@@ -16,7 +17,6 @@ from aoi_opt.plan import Plan, evaluate_plan
 from aoi_opt.window_bound import window_bound
 from baselines._rollout import rollout_plan
 from baselines.greedy import GreedyPlanner
-from tests.test_bounds import exact_optimum, random_tiny_scenarios
 
 
 @pytest.fixture(scope="module")

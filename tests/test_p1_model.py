@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import cvxpy as cp
 import pytest
+from test_bounds import random_tiny_scenarios
 
 from aoi_opt import Scenario, evaluate_plan, make_instance
 from aoi_opt.errors import AoiOptError
 from aoi_opt.milp import build, solve_lp_relaxation, solve_milp
 from aoi_opt.p1_model import build_p1_model, solve_p1_model
-from tests.test_bounds import random_tiny_scenarios
 
 SUITE = [
     Scenario.preset("tiny"),
