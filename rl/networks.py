@@ -166,8 +166,11 @@ class StackedMLP(nn.Module):
         d = d_out
         for i in range(len(self.weights) - 1, -1, -1):
             w, b = self.weights[i], self.biases[i]
-            w.grad = torch.bmm(acts[i].transpose(1, 2), d)
-            b.grad = d.sum(dim=1, keepdim=True)
+            # Into the same gradient buffers every step: no allocation, memory still warm.
+            if w.grad is None or b.grad is None:
+                w.grad, b.grad = torch.empty_like(w), torch.empty_like(b)
+            torch.bmm(acts[i].transpose(1, 2), d, out=w.grad)
+            torch.sum(d, dim=1, keepdim=True, out=b.grad)
             if i > 0:
                 d = torch.ops.aten.threshold_backward(torch.bmm(d, w.transpose(1, 2)), acts[i], 0)
 
