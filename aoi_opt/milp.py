@@ -707,7 +707,7 @@ def solve_milp(
     rel_gap: float = 1e-9,
     abs_gap: float = 1e-9,
     threads: int = 1,
-    warm_start: Plan | None = None,
+    warm_start: Plan | str | None = "greedy",
     verbose: bool = False,
     backend: str = "highs",
     max_variables: int = MAX_VARIABLES,
@@ -726,8 +726,10 @@ def solve_milp(
         own defaults (1e-4, 1e-6) are not "exact"; these are.
     threads : int
         HiGHS threads.
-    warm_start : Plan, optional
-        A legal plan handed to HiGHS as the first incumbent (``backend="highs"`` only).
+    warm_start : Plan, str or None
+        A legal plan handed to HiGHS as the first incumbent (``backend="highs"`` only), or
+        the name of a registered policy whose one-episode plan is (default ``"greedy"``, as
+        ``aoi-opt solve`` does; a name is skipped for a window or the cvxpy backend), or None.
     verbose : bool
         Print the solver log.
     backend : {"highs", "cvxpy"}
@@ -764,6 +766,7 @@ def solve_milp(
     if time_limit is not None:
         options["time_limit"] = float(time_limit)
 
+    warm_start = _warm_start_plan(instance, warm_start, backend, window)
     if backend == "cvxpy":
         if warm_start is not None:
             raise AoiOptError("warm_start: only backend='highs' accepts a warm start plan")
@@ -800,6 +803,18 @@ def solve_milp(
         t0,
         extra,
     )
+
+
+def _warm_start_plan(instance: Instance, warm_start, backend: str, window: dict) -> Plan | None:
+    """The warm-start plan: a Plan as given, a registered policy's rollout, or None."""
+    if not isinstance(warm_start, str):
+        return warm_start
+    if backend != "highs" or any(v is not None for v in window.values()):
+        return None  # the policy plans the full episode, not a window
+    from .policy import rollout_plan
+    from .registry import make_policy
+
+    return rollout_plan(make_policy(warm_start, instance), instance)
 
 
 def _solve_cvxpy(instance, options, verbose, t0, window) -> ReferenceResult:

@@ -28,6 +28,7 @@ __all__ = [
     "evaluate_policy",
     "check_policy",
     "mean_ci",
+    "rollout_plan",
 ]
 
 
@@ -196,6 +197,55 @@ def evaluate_policy(
         objectives=objectives,
         average_aois=aoi,
         power_terms=power,
+    )
+
+
+def rollout_plan(policy: Policy, instance: Instance, seed: int = 0) -> Plan:
+    """Run ``policy`` for one episode of ``instance`` and return what it did as a Plan.
+
+    A deterministic planner is an open-loop plan in disguise: this writes its moves and
+    clusters down, so that plan files, the MILP's warm start and
+    :func:`~aoi_opt.plan.evaluate_plan` replay it exactly.
+
+    Parameters
+    ----------
+    policy : Policy
+    instance : Instance
+    seed : int
+        Seed of the generator handed to ``policy.reset`` (irrelevant to deterministic ones).
+
+    Returns
+    -------
+    Plan
+        Moves and clusters of shape (T, U), ``instance_digest`` set, and ``meta`` holding the
+        policy name and the episode's ``objective``, ``average_aoi`` and ``mean_power_term``
+        as the simulator scored them.
+    """
+    sim = SwarmSimulator(instance)
+    policy.reset(sim, 1, np.random.default_rng(seed))
+    state = sim.reset(1)
+    horizon, uavs = sim.horizon, sim.n_uavs
+    moves = np.empty((horizon, uavs), dtype=np.int64)
+    clusters = np.empty((horizon, uavs), dtype=np.int64)
+    aoi = power = 0.0
+    for t in range(horizon):
+        m, k = policy.act(state)
+        out = sim.step(state, m, k)
+        policy.observe(out)
+        moves[t], clusters[t] = np.asarray(m)[0], np.asarray(k)[0]
+        aoi += float(out.aoi_term[0])
+        power += float(out.power_term[0])
+        state = out.state
+    return Plan(
+        moves,
+        clusters,
+        instance_digest=instance.digest,
+        meta={
+            "method": policy.name,
+            "objective": (aoi + power) / horizon,
+            "average_aoi": aoi / horizon,
+            "mean_power_term": power / horizon,
+        },
     )
 
 

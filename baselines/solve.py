@@ -2,7 +2,7 @@
 
 Exact methods (``milp``, ``dp``) return a proven optimum and its plan; lower bounds (``lp``,
 the LP relaxation; ``bound``, the scheduling bound) return a bound and no plan; planners
-(``greedy``, ``graph``, ``mpc``) return a plan scored on P1 by the simulator and no bound.
+(``greedy``, ``graph``, ``mpc``, ``round-robin``) return a plan scored on P1 by the simulator and no bound.
 Every result is an :class:`aoi_opt.references.ReferenceResult`.
 """
 
@@ -22,12 +22,13 @@ from ._rollout import rollout_plan
 from .graph_planner import GraphPlanner
 from .greedy import GreedyPlanner
 from .mpc import RecedingHorizon
+from .round_robin import RoundRobin
 
 __all__ = ["METHODS", "solve", "planner_result"]
 
 EXACT = ("milp", "dp")
 BOUNDS = ("lp", "bound")
-PLANNERS = ("greedy", "graph", "mpc")
+PLANNERS = ("greedy", "graph", "mpc", "round-robin")
 METHODS = EXACT + BOUNDS + PLANNERS
 
 
@@ -62,13 +63,12 @@ def solve(
     if method not in METHODS:
         raise AoiOptError(f"method {method!r} unknown; allowed: {', '.join(METHODS)}")
     if method == "milp":
-        warm = rollout_plan(GreedyPlanner(instance), instance)
         return solve_milp(
             instance,
             time_limit=time_limit,
             rel_gap=1e-9 if gap is None else gap,
             threads=threads,
-            warm_start=warm,
+            warm_start="greedy",
         )
     if method == "dp":
         return solve_dp(instance)
@@ -81,6 +81,8 @@ def solve(
         planner = GreedyPlanner(instance)
     elif method == "graph":
         planner = GraphPlanner(instance)
+    elif method == "round-robin":
+        planner = RoundRobin(instance)
     else:
         options = {"threads": threads}
         if time_limit is not None:

@@ -227,11 +227,22 @@ def test_warm_start_keeps_the_optimum():
     assert warm.extra["warm_start_objective"] >= warm.objective - 1e-9
 
 
+def test_solve_milp_warm_starts_from_greedy_by_default(tiny_instance):
+    from aoi_opt.policy import rollout_plan
+    from aoi_opt.registry import make_policy
+
+    res = solve_milp(tiny_instance)
+    greedy = rollout_plan(make_policy("greedy", tiny_instance), tiny_instance)
+    assert res.extra["warm_start"] and res.status == OPTIMAL
+    assert res.extra["warm_start_objective"] == pytest.approx(greedy.meta["objective"], abs=1e-9)
+    assert not solve_milp(tiny_instance, warm_start=None).extra["warm_start"]
+
+
 @pytest.mark.parametrize("backend", ["highs", "cvxpy"])
 def test_time_limit_reports_honestly(small_instance, backend):
     """A limit hit before any incumbent claims no plan (HiGHS's all-zero "solution" is not
     read); a later limit returns the incumbent, replayed, with a consistent bound and gap."""
-    first = solve_milp(small_instance, time_limit=1e-3, backend=backend)
+    first = solve_milp(small_instance, time_limit=1e-3, backend=backend, warm_start=None)
     assert first.status == TIME_LIMIT_NO_SOLUTION
     assert first.plan is None and first.objective is None and first.gap is None
     assert first.to_dict()["plan"] is None
