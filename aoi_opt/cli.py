@@ -275,7 +275,9 @@ def _finite(obj):
 
 
 def _g(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.6g}"
+    from .results import fmt
+
+    return fmt(x)  # 10 significant digits: two results compare at 1e-6
 
 
 def _pm(x: float, ci: float) -> str:
@@ -433,16 +435,19 @@ def _simulate_run(args: argparse.Namespace) -> int:
         progress=progress,
     )
     if args.json:
+        from .results import make_record, policy_score_fields
+
         print_json(
-            {
-                **score.to_dict(),
-                "batch_size": args.batch_size,
-                "policy_seed": args.policy_seed,
-                "policy_options": options,
-                "instance_seed": inst.seed,
-                "instance_digest": inst.digest,
-                "scenario": inst.scenario.to_dict(),
-            }
+            make_record(
+                "simulate",
+                **policy_score_fields(score),
+                batch_size=args.batch_size,
+                policy_seed=args.policy_seed,
+                policy_options=options,
+                instance_seed=inst.seed,
+                instance_digest=inst.digest,
+                scenario=inst.scenario.to_dict(),
+            )
         )
         return 0
     print(
@@ -456,7 +461,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
                 ),
                 ("P1 objective", f"{_pm(score.objective, score.objective_ci)}  (95% CI)"),
                 ("average AoI", f"{_pm(score.average_aoi, score.average_aoi_ci)}  (95% CI)"),
-                ("power term", _g(score.power_term)),
+                ("mean power term", _g(score.power_term)),
                 ("illegal moves", str(score.illegal_moves)),
             ]
         )
@@ -477,16 +482,15 @@ def _evaluate_plan_run(args: argparse.Namespace) -> int:
     plan = Plan.load(args.plan)
     score = evaluate_plan(inst, plan)
     if args.json:
+        from .results import make_record, plan_score_fields
+
         print_json(
-            {
-                "objective": score.objective,
-                "average_aoi": score.average_aoi,
-                "mean_power_term": score.mean_power_term,
-                "aoi_terms": score.aoi_terms.tolist(),
-                "power_terms": score.power_terms.tolist(),
-                "instance_digest": inst.digest,
-                "plan_meta": plan.meta,
-            }
+            make_record(
+                "evaluate-plan",
+                **plan_score_fields(score),
+                instance_digest=inst.digest,
+                plan_meta=plan.meta,
+            )
         )
         return 0
     print(

@@ -175,6 +175,20 @@ class Instance:
     def load(cls, path: str | Path) -> Instance:
         """Read an instance file; a malformed file raises :class:`InstanceFileError`."""
         data = read_versioned_json(path, INSTANCE_FORMAT, (INSTANCE_VERSION,))
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "instance") -> Instance:
+        """Build from an instance file body (:meth:`to_dict`); ``source`` names it in errors."""
+        path = source
+        if not isinstance(data, dict):
+            raise InstanceFileError(f"{path}: an instance must be a JSON object")
+        if data.get("format", INSTANCE_FORMAT) != INSTANCE_FORMAT or data.get(
+            "version", INSTANCE_VERSION
+        ) not in (INSTANCE_VERSION,):
+            raise InstanceFileError(
+                f"{path}: not an {INSTANCE_FORMAT} version {INSTANCE_VERSION} body"
+            )
         missing = [
             k for k in ("scenario", "devices", "cluster_of_device", "start_cells") if k not in data
         ]

@@ -85,6 +85,14 @@ class Plan:
     def load(cls, path: str | Path) -> Plan:
         """Read a plan file; a malformed file raises :class:`InstanceFileError`."""
         data = read_versioned_json(path, PLAN_FORMAT, (PLAN_VERSION,))
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "plan") -> Plan:
+        """Build from a plan file body (:meth:`to_dict`); ``source`` names it in errors."""
+        path = source
+        if not isinstance(data, dict) or data.get("format", PLAN_FORMAT) != PLAN_FORMAT:
+            raise InstanceFileError(f"{path}: not an {PLAN_FORMAT} body")
         try:
             moves = [[MOVE_NAMES.index(m) for m in row] for row in data["moves"]]
             return cls(

@@ -9,6 +9,7 @@ import sys
 from aoi_opt.cli import Command, positive_int, print_json
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
+from aoi_opt.results import fmt, make_record
 
 from .solve import METHODS, solve
 
@@ -49,7 +50,7 @@ def _arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _fmt(x) -> str:
-    return "-" if x is None else f"{x:.6g}"
+    return fmt(x)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -68,7 +69,7 @@ def _run(args: argparse.Namespace) -> int:
         }
         type(plan)(plan.moves, plan.clusters, instance.digest, meta).save(args.plan_out)
     if args.json:
-        print_json({**result.to_dict(), "instance_digest": instance.digest})
+        print_json(make_record("solve", **result.to_dict(), instance_digest=instance.digest))
     else:
         rows = [
             ("method", result.method),

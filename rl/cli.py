@@ -375,20 +375,29 @@ def run_evaluate(args: argparse.Namespace) -> int:
     ]
     s = instance.scenario
     if args.json:
-        print_json([{**sc.to_dict(), "instance_digest": instance.digest} for sc in scores])
+        from aoi_opt.results import make_record, policy_score_fields
+
+        print_json(
+            [
+                make_record("evaluate", **policy_score_fields(sc), instance_digest=instance.digest)
+                for sc in scores
+            ]
+        )
         return 0
     print(
         f"instance: grid {s.grid_x}x{s.grid_y}, D={s.devices}, U={s.uavs}, C={s.n_clusters}, seed={instance.seed}, digest {instance.digest}; {args.episodes} episodes"
     )
     width = max(len(sc.name) for sc in scores)
     print(
-        f"{'policy':<{width}}  {'P1 objective':>22}  {'average AoI':>22}  {'power term':>10}  {'illegal':>7}"
+        f"{'policy':<{width}}  {'P1 objective':>22}  {'average AoI':>22}  {'mean power term':>15}  {'illegal':>7}"
     )
+    from aoi_opt.results import fmt
+
     for sc in scores:
-        obj = f"{sc.objective:.5f} ± {sc.objective_ci:.2g}"
-        aoi = f"{sc.average_aoi:.5f} ± {sc.average_aoi_ci:.2g}"
+        obj = f"{fmt(sc.objective)} ± {sc.objective_ci:.2g}"
+        aoi = f"{fmt(sc.average_aoi)} ± {sc.average_aoi_ci:.2g}"
         print(
-            f"{sc.name:<{width}}  {obj:>22}  {aoi:>22}  {sc.power_term:>10.5f}  {sc.illegal_moves:>7d}"
+            f"{sc.name:<{width}}  {obj:>22}  {aoi:>22}  {fmt(sc.power_term):>15}  {sc.illegal_moves:>7d}"
         )
     return 0
 

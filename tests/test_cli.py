@@ -175,7 +175,10 @@ def test_simulate_json_equals_evaluate_policy(capsys, tiny_file):
     assert rc == 0 and err == ""
     got = json.loads(out)
     score = evaluate_policy(make_policy("random-walk", inst), inst, 20, batch_size=8, seed=5)
-    for key, value in score.to_dict().items():
+    from aoi_opt.results import RESULT_FORMAT, policy_score_fields
+
+    assert got["format"] == RESULT_FORMAT and got["kind"] == "simulate"
+    for key, value in policy_score_fields(score).items():
         assert got[key] == value, key
     assert got["instance_digest"] == inst.digest
     assert Scenario.from_dict(got["scenario"]) == inst.scenario
@@ -201,7 +204,7 @@ def test_simulate_table(capsys):
     assert float(ci) == pytest.approx(score.objective_ci, abs=1e-9)
     aoi = table_value(out, "average AoI").split("±")[0]
     assert float(aoi) == pytest.approx(score.average_aoi, rel=1e-5)
-    assert float(table_value(out, "power term")) == pytest.approx(score.power_term, rel=1e-5)
+    assert float(table_value(out, "mean power term")) == pytest.approx(score.power_term, rel=1e-9)
     assert table_value(out, "illegal moves") == "0"
 
 
