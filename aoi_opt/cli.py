@@ -6,7 +6,8 @@ Commands
     Print the resolved scenario as TOML (it reads back with ``--scenario FILE.toml``), with the
     derived cluster size D_c and cluster count C as comments.
 ``aoi-opt instance --out FILE``
-    Realise a scenario with ``--seed`` and write the instance file.
+    Realise a scenario with ``--seed`` and write the instance file; with ``--device-file``
+    the devices (and clusters, start cells) come from a CSV or JSON file.
 ``aoi-opt simulate --policy NAME``
     Score a registered policy on P1 over N episodes: a table, or JSON with ``--json``.
 ``aoi-opt evaluate-plan INSTANCE PLAN``
@@ -194,7 +195,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
             field=f.name,
             dest="scenario_overrides",
             metavar=_METAVARS.get(str(f.type), "JSON"),
-            help=f"{docs[f.name]} (paper: {_toml_value(paper[f.name]) if paper[f.name] is not None else 'none'})",
+            help=f"{docs[f.name]} (paper: {_toml_value(paper[f.name]) if paper.get(f.name) is not None else 'none'})",
         )
     parser.set_defaults(scenario_overrides=None)
 
@@ -335,6 +336,13 @@ def _scenario_run(args: argparse.Namespace) -> int:
 def _instance_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="FILE", required=True, help="instance file to write (JSON)")
     p.add_argument(
+        "--device-file",
+        metavar="FILE",
+        default=None,
+        help="device positions (CSV columns x, y[, cluster], or JSON; see aoi_opt.devices)"
+        " instead of drawing them; --devices N stays the count of drawn ones",
+    )
+    p.add_argument(
         "--seed",
         type=nonnegative_int,
         metavar="N",
@@ -345,13 +353,32 @@ def _instance_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _instance_run(args: argparse.Namespace) -> int:
-    inst = make_instance(scenario_from_args(args), seed=args.seed)
+    if args.device_file is not None:
+        inst = _instance_from_device_file(args)
+    else:
+        inst = make_instance(scenario_from_args(args), seed=args.seed)
     try:
         inst.save(args.out)
     except OSError as exc:
         raise AoiOptError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     print(f"wrote {args.out}: {_summary(inst)}")
     return 0
+
+
+def _instance_from_device_file(args: argparse.Namespace) -> Instance:
+    """The instance of ``--device-file``; a flag that contradicts the file is refused."""
+    from .devices import instance_from_device_file, read_device_file
+
+    got = read_device_file(args.device_file)
+    given = {name: Scenario.parse_field(name, text) for name, text in args.scenario_overrides or []}
+    file_fields = {**got.scenario_fields, "devices": len(got.devices)}
+    for name, value in given.items():
+        if name in file_fields and file_fields[name] != value:
+            raise AoiOptError(
+                f"--{name.replace('_', '-')} {value!r} contradicts {args.device_file}, which gives"
+                f" {name} = {file_fields[name]!r}; drop one"
+            )
+    return instance_from_device_file(args.device_file, scenario_from_args(args), seed=args.seed)
 
 
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:

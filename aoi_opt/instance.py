@@ -31,7 +31,14 @@ from .geometry import Grid
 from .io import integer_array, read_versioned_json, write_json_atomic
 from .scenario import Scenario
 
-__all__ = ["Instance", "make_instance", "INSTANCE_FORMAT", "INSTANCE_VERSION"]
+__all__ = [
+    "Instance",
+    "make_instance",
+    "start_cells_of",
+    "default_clusters",
+    "INSTANCE_FORMAT",
+    "INSTANCE_VERSION",
+]
 
 INSTANCE_FORMAT = "aoi-opt/instance"
 INSTANCE_VERSION = 1
@@ -71,10 +78,11 @@ class Instance:
         if labels.min() < 0 or labels.max() >= s.n_clusters:
             raise ScenarioError("cluster_of_device", f"indices must lie in [0, {s.n_clusters - 1}]")
         sizes = np.bincount(labels, minlength=s.n_clusters)
-        if sizes.max() > s.cluster_size or sizes.min() < 1:
+        if s.clusters is None and (sizes.max() > s.cluster_size or sizes.min() < 1):
             raise ScenarioError(
                 "cluster_of_device",
-                f"cluster sizes {sizes.min()}..{sizes.max()}; each must be in [1, D_c = {s.cluster_size}]",
+                f"cluster sizes {sizes.min()}..{sizes.max()}; each must be in [1, D_c = {s.cluster_size}]"
+                " (set scenario field 'clusters' to free the number and sizes of clusters)",
             )
         if len(starts) != s.uavs:
             raise ScenarioError("start_cells", f"need one cell per UAV ({s.uavs})")
@@ -82,6 +90,7 @@ class Instance:
         for c in starts:
             if not grid.contains(c) or not grid.allowed[grid.flat(c)]:
                 raise ScenarioError("start_cells", f"cell {tuple(c)} is off the grid or no-fly")
+        _check_start_rule(s, starts)
         for name, arr in (
             ("devices", devices),
             ("cluster_of_device", labels),
@@ -152,6 +161,8 @@ class Instance:
         """SHA-256 of the canonical JSON of the instance (seed excluded), 16 hex digits."""
         body = self.to_dict()
         body.pop("seed")
+        if _all_at_bs(self.scenario, self.scenario.start):  # same instance as start = "bs"
+            body["scenario"]["start"] = "bs"
         text = json.dumps(body, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -222,6 +233,54 @@ def _indices(value, name: str) -> np.ndarray:
         raise ScenarioError(name, str(exc)) from None
 
 
+def _all_at_bs(s: Scenario, cells) -> bool:
+    if isinstance(cells, str):
+        return False
+    bs = tuple(int(x) for x in s.grid().bs_cell())
+    return len(cells) == s.uavs and all(tuple(int(x) for x in c) == bs for c in cells)
+
+
+def _check_start_rule(s: Scenario, starts: np.ndarray) -> None:
+    """The scenario's ``start`` is the one source of the start cells: refuse others.
+
+    ``"bs"`` and a list of cells fix them; ``"random"`` accepts any allowed cells (they are
+    that instance's draw).
+    """
+    if s.start == "random":
+        return
+    expected = np.tile(s.grid().bs_cell(), (s.uavs, 1)) if s.start == "bs" else np.array(s.start)
+    if not np.array_equal(starts, expected):
+        raise ScenarioError(
+            "start_cells",
+            f"{starts.tolist()} disagree with scenario field 'start' = {_start_text(s.start)}"
+            " (the scenario's start is the one source: set start to these cells or to 'random')",
+        )
+
+
+def _start_text(start) -> str:
+    return repr(start) if isinstance(start, str) else json.dumps([list(c) for c in start])
+
+
+def start_cells_of(s: Scenario, seed: int | None) -> np.ndarray:
+    """Start cells by the scenario's ``start`` rule, shape (U, 2); ``"random"`` draws them
+    from the third child stream of ``SeedSequence(seed)``, as :func:`make_instance` does."""
+    grid = s.grid()
+    if s.start == "bs":
+        return np.tile(grid.bs_cell(), (s.uavs, 1))
+    if s.start == "random":
+        free = np.flatnonzero(grid.allowed)
+        start_ss = np.random.SeedSequence(0 if seed is None else seed).spawn(3)[2]
+        return grid.coords[np.random.default_rng(start_ss).choice(free, size=s.uavs)]
+    return np.array(s.start)
+
+
+def default_clusters(s: Scenario, devices: np.ndarray, seed: int | None) -> np.ndarray:
+    """Balanced clusters of ``devices`` (the D_c rule, or ``clusters`` of them if set), from
+    the second child stream of ``SeedSequence(seed)``, as :func:`make_instance` does."""
+    clu_ss = np.random.SeedSequence(0 if seed is None else seed).spawn(3)[1]
+    return balanced_clusters(devices, s.n_clusters, np.random.default_rng(clu_ss))
+
+
 def make_instance(scenario: Scenario | None = None, seed: int = 0) -> Instance:
     """Realise ``scenario`` (default: the paper's) with ``seed``.
 
@@ -229,17 +288,8 @@ def make_instance(scenario: Scenario | None = None, seed: int = 0) -> Instance:
     ``numpy.random.SeedSequence(seed)``, so changing the start rule leaves the devices alone.
     """
     s = scenario if scenario is not None else Scenario()
-    dev_ss, clu_ss, start_ss = np.random.SeedSequence(seed).spawn(3)
+    dev_ss = np.random.SeedSequence(seed).spawn(3)[0]
     half = np.array([s.grid_x, s.grid_y]) * s.cell_side / 2
     devices = np.random.default_rng(dev_ss).uniform(-half, half, size=(s.devices, 2))
-    labels = balanced_clusters(devices, s.n_clusters, np.random.default_rng(clu_ss))
-    grid = s.grid()
-    if s.start == "bs":
-        starts = np.tile(grid.bs_cell(), (s.uavs, 1))
-    elif s.start == "random":
-        free = np.flatnonzero(grid.allowed)
-        picks = np.random.default_rng(start_ss).choice(free, size=s.uavs)
-        starts = grid.coords[picks]
-    else:
-        starts = np.array(s.start)
-    return Instance(s, int(seed), devices, labels, starts)
+    labels = default_clusters(s, devices, seed)
+    return Instance(s, int(seed), devices, labels, start_cells_of(s, seed))

@@ -71,6 +71,11 @@ class Scenario:
         "bs",
         "UAV start cells: 'bs' (all in the BS cell), 'random' (drawn per instance), or U cells",
     )
+    clusters: int | None = _f(
+        None,
+        "number of clusters C; none means C = ceil(D / D_c) of at most D_c devices (SPEC);"
+        " when set, cluster sizes are free (an explicit assignment may even leave one empty)",
+    )
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self):
@@ -108,6 +113,8 @@ class Scenario:
                 )
             if not all(math.isfinite(w) and w >= 0 for w in self.weights):
                 raise ScenarioError("weights", "every weight must be finite and >= 0")
+        if self.clusters is not None:
+            _require_int(self, "clusters", 1, self.devices, hi_name="devices")
         if self.cluster_size < 1:
             raise ScenarioError(
                 "rate",
@@ -163,7 +170,9 @@ class Scenario:
 
     @property
     def n_clusters(self) -> int:
-        """``C = ceil(D / D_c)``."""
+        """``C``: the field ``clusters`` when set, else ``ceil(D / D_c)``."""
+        if self.clusters is not None:
+            return self.clusters
         return -(-self.devices // self.cluster_size)
 
     @property
@@ -220,8 +229,15 @@ class Scenario:
         return self.from_dict({**self.to_dict(), **overrides})
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready mapping of every field (tuples become lists)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """Plain JSON-ready mapping of every field (tuples become lists).
+
+        ``clusters`` is left out when unset, so files and digests made before the field
+        existed stay as they were.
+        """
+        data = json.loads(json.dumps(dataclasses.asdict(self)))
+        if data["clusters"] is None:
+            del data["clusters"]
+        return data
 
     @staticmethod
     def field_docs() -> dict[str, str]:
@@ -248,6 +264,8 @@ class Scenario:
             if name == "start" and text in ("bs", "random"):
                 return text
             if name == "weights" and text.lower() in ("none", "uniform"):
+                return None
+            if name == "clusters" and text.lower() == "none":
                 return None
             return json.loads(text)
         except (ValueError, json.JSONDecodeError):

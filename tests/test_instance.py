@@ -124,8 +124,9 @@ def test_save_load_round_trip(tmp_path, scenario):
 
 def test_digest_ignores_seed_but_not_content(small_instance):
     d = small_instance.to_dict()
-    a = Instance(small_instance.scenario, None, d["devices"], d["cluster_of_device"], [[0, 0]] * 2)
-    b = Instance(small_instance.scenario, 99, d["devices"], d["cluster_of_device"], [[0, 0]] * 2)
+    s = small_instance.scenario.replace(start=[[0, 0]] * 2)
+    a = Instance(s, None, d["devices"], d["cluster_of_device"], [[0, 0]] * 2)
+    b = Instance(s, 99, d["devices"], d["cluster_of_device"], [[0, 0]] * 2)
     assert a.digest == b.digest != small_instance.digest
 
 

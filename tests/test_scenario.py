@@ -32,7 +32,8 @@ def test_table_one_defaults():
     assert s.start == "bs"
     assert s.grid().bs_cell() == (5, 5)
     # Every field is covered above.
-    assert len(dataclasses.fields(Scenario)) == 22
+    assert s.clusters is None and s.n_clusters == 12
+    assert len(dataclasses.fields(Scenario)) == 23
 
 
 def test_cluster_size_and_count():
