@@ -31,7 +31,7 @@ from .errors import AoiOptError
 from .policy import Policy, evaluate_policy, mean_ci
 from .suite import DEFAULT_SUITE, Suite, load_suite
 
-__all__ = ["BenchRow", "BenchResult", "bench_policy", "resolve_factory", "BENCH"]
+__all__ = ["BenchRow", "BenchResult", "bench_policy", "resolve_factory", "percent", "BENCH"]
 
 
 @dataclass(frozen=True)
@@ -109,6 +109,13 @@ class BenchResult:
             instances=[r.to_dict() for r in self.rows],
             skipped=[{"id": i, "reason": why} for i, why in self.skipped],
         )
+
+
+def percent(x: float) -> str:
+    """``x`` as a percentage with 4 decimals; a rounding residue like -1e-16 shows as 0."""
+    if not math.isfinite(x):
+        return "n/a"
+    return f"{round(100 * x, 4) + 0.0:.4f}%"
 
 
 def resolve_factory(policy) -> tuple[str, Callable]:
@@ -208,7 +215,7 @@ def bench_policy(
             )
         )
         if progress is not None:
-            progress(f"{entry.id}: P1 {score.objective:.10g}, gap {100 * gap:.4f}%")
+            progress(f"{entry.id}: P1 {score.objective:.10g}, gap {percent(gap)}")
     if not rows:
         reasons = "; ".join(f"{i}: {why}" for i, why in skipped[:3])
         raise AoiOptError(f"policy {name!r} scored no instance of suite {loaded.name} ({reasons})")
@@ -299,13 +306,13 @@ def _run(args: argparse.Namespace) -> int:
     print(f"{'instance':<{width}}  {'P1':>16}  {'optimum':>16}  {'gap':>10}")
     for r in res.rows:
         print(
-            f"{r.id:<{width}}  {fmt(r.objective):>16}  {fmt(r.optimum):>16}  {100 * r.gap:>9.4f}%"
+            f"{r.id:<{width}}  {fmt(r.objective):>16}  {fmt(r.optimum):>16}  {percent(r.gap):>10}"
         )
     for ident, why in res.skipped:
         print(f"{ident:<{width}}  skipped: {why}")
     print(
-        f"mean gap {100 * res.mean_gap:.4f}% ± {100 * res.gap_ci95:.4f}% (95% CI over"
-        f" {len(res.rows)} instances), worst {100 * res.worst.gap:.4f}% ({res.worst.id})"
+        f"mean gap {percent(res.mean_gap)} ± {percent(res.gap_ci95)} (95% CI over"
+        f" {len(res.rows)} instances), worst {percent(res.worst.gap)} ({res.worst.id})"
     )
     return 0
 

@@ -64,12 +64,12 @@ def assert_near_optimal(
     show : int
         How many of the worst instances a failure lists.
     """
-    from .bench import bench_policy
+    from .bench import bench_policy, percent
 
     res = bench_policy(policy, suite, episodes=episodes, seed=seed, options=options, ids=ids)
     failures = []
     if res.mean_gap > mean:
-        failures.append(f"mean gap {100 * res.mean_gap:.4f}% > {100 * mean:g}%")
+        failures.append(f"mean gap {percent(res.mean_gap)} > {100 * mean:g}%")
     if worst is not None and res.worst.gap > worst:
         over = sum(r.gap > worst for r in res.rows)
         failures.append(f"{over} instance(s) with gap > {100 * worst:g}%")
@@ -82,7 +82,7 @@ def assert_near_optimal(
             "worst instances (id: P1 vs optimum, gap):",
         ]
         lines += [
-            f"  {r.id}: {r.objective:.10g} vs {r.optimum:.10g}, gap {100 * r.gap:.4f}%"
+            f"  {r.id}: {r.objective:.10g} vs {r.optimum:.10g}, gap {percent(r.gap)}"
             for r in res.worst_rows(show)
         ]
         raise AssertionError("\n".join(lines))

@@ -225,3 +225,23 @@ def test_docs_example_runs_under_plain_pytest(tmp_path):
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "2 passed" in proc.stdout
+
+
+def test_bench_a_learned_checkpoint_scores_its_own_instance(capsys, tmp_path):
+    suite = load_suite()
+    suite["g3-u1-t8"].instance.save(tmp_path / "inst.json")
+    argv = [
+        "train", "--scheme", "pco-marl", "--instance", tmp_path / "inst.json", "--episodes", 8,
+        "--envs", 4, "--eval-episodes", 2, "--hidden", 8, "--learning-starts", 16,
+        "--batch-size", 8, "--replay-size", 100, "--no-progress", "--out", tmp_path / "run",
+    ]  # fmt: skip
+    assert run(capsys, *argv)[0] == 0
+    ckpt = tmp_path / "run" / "checkpoint.pt"
+    res = bench_policy("pco-marl", suite, episodes=2, options={"checkpoint": str(ckpt)})
+    assert [r.id for r in res.rows] == ["g3-u1-t8"] and res.rows[0].gap >= -1e-9
+    assert len(res.skipped) == len(suite.entries) - 1
+    assert all("trained on instance" in why for _, why in res.skipped)
+    with pytest.raises(AssertionError, match="not scored"):
+        assert_near_optimal(
+            "pco-marl", suite, mean=10.0, episodes=2, options={"checkpoint": str(ckpt)}
+        )
