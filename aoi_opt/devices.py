@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import AoiOptError, InstanceFileError, ScenarioError
+from .errors import InstanceFileError, ScenarioError
 from .instance import Instance, default_clusters, start_cells_of
 from .scenario import Scenario
 
@@ -299,5 +299,3 @@ def instance_from_device_file(
         )
     except ScenarioError as exc:
         raise InstanceFileError(f"{path}: {exc}") from None
-    except AoiOptError:
-        raise

@@ -121,6 +121,17 @@ def test_greedy_is_never_below_the_optimum(suite):
     assert record["summary"]["worst_id"] == res.worst.id
 
 
+def test_bench_takes_a_policy_object_and_a_class(suite):
+    from baselines.random_walk import RandomWalk
+
+    ids = ["g3-u1-t8", "g4-u1-t10"]
+    by_object = bench_policy(RandomWalk(), suite, episodes=3, ids=ids)
+    by_class = bench_policy(RandomWalk, suite, episodes=3, ids=ids)
+    by_name = bench_policy("random-walk", suite, episodes=3, ids=ids)
+    assert by_object.gaps.tolist() == by_class.gaps.tolist() == by_name.gaps.tolist()
+    assert by_object.policy == "random-walk"
+
+
 def test_fixture_from_the_plugin(near_optimal, suite):
     near_optimal(_optimal_plan_factory(suite), suite=suite, mean=1e-9, episodes=1, ids=["g3-u1-t8"])
 

@@ -94,6 +94,11 @@ def test_train_evaluate_and_resume(tmp_path, capsys):
     )
     rows = json.loads(capsys.readouterr().out)
     assert [r["policy"] for r in rows] == ["pco-marl", "round-robin"]
+    from aoi_opt.results import RESULT_FORMAT, check_record
+
+    for r in rows:  # the shared result schema: tagged, and field names from one table
+        check_record(r)
+        assert r["format"] == RESULT_FORMAT and r["kind"] == "evaluate" and "mean_power_term" in r
     assert _run(["evaluate", "--checkpoint", str(out / "policy.pt"), "--episodes", "4"]) == 0
     table = capsys.readouterr().out
     assert "pco-marl" in table and "P1 objective" in table
