@@ -277,6 +277,12 @@ def start_cells_of(s: Scenario, seed: int | None) -> np.ndarray:
 def default_clusters(s: Scenario, devices: np.ndarray, seed: int | None) -> np.ndarray:
     """Balanced clusters of ``devices`` (the D_c rule, or ``clusters`` of them if set), from
     the second child stream of ``SeedSequence(seed)``, as :func:`make_instance` does."""
+    if s.n_clusters > len(devices):
+        raise ScenarioError(
+            "clusters",
+            f"{s.n_clusters} balanced clusters of {len(devices)} devices; need clusters <= devices"
+            " (give a cluster assignment to leave clusters empty)",
+        )
     clu_ss = np.random.SeedSequence(0 if seed is None else seed).spawn(3)[1]
     return balanced_clusters(devices, s.n_clusters, np.random.default_rng(clu_ss))
 

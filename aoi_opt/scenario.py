@@ -114,7 +114,7 @@ class Scenario:
             if not all(math.isfinite(w) and w >= 0 for w in self.weights):
                 raise ScenarioError("weights", "every weight must be finite and >= 0")
         if self.clusters is not None:
-            _require_int(self, "clusters", 1, self.devices, hi_name="devices")
+            _require_int(self, "clusters", 1, 10**6)
         if self.cluster_size < 1:
             raise ScenarioError(
                 "rate",

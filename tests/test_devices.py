@@ -100,7 +100,8 @@ def test_linear_channel_constants(tmp_path):
         ("x,z\n1,2\n", "need columns x, y"),
         ("x,y,cluster\n1,2,-1\n", "cluster an integer >= 0"),
         ("x,y\n1,nan\n", "finite"),
-        ("x,y,cluster\n1,2,5\n3,4,0\n", "clusters"),
+        ("x,y,cluster\n1,2,-5\n3,4,0\n", "cluster an integer >= 0"),
+        ("x,y,cluster\n1,2\n", "line 2 has 2 values"),
     ],
 )
 def test_bad_csv_is_one_line_exit_2(capsys, tmp_path, content, needle):
@@ -132,6 +133,17 @@ def test_cli_device_file_and_devices_flag(capsys, tmp_path):
     rc = cli.main([*argv, "--devices", "7", "--out", str(out_file)])
     _, err = capsys.readouterr()
     assert rc == 2 and "--devices 7 contradicts" in err
+
+
+def test_more_clusters_than_devices_when_assigned(tmp_path):
+    path = tmp_path / "d.json"
+    body = {"devices": [{"x": 0, "y": 0, "cluster": 0}, {"x": 50, "y": -20, "cluster": 2}]}
+    path.write_text(json.dumps(body))
+    inst = instance_from_device_file(path, TINY)
+    assert inst.cluster_sizes.tolist() == [1, 0, 1]
+    assert solve_milp(inst).objective == pytest.approx(solve_dp(inst).objective, rel=1e-9)
+    with pytest.raises(ScenarioError, match="need clusters <= devices"):
+        make_instance(TINY.replace(devices=2, clusters=3))
 
 
 def test_library_refusals():
