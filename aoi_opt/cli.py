@@ -6,7 +6,8 @@ Commands
     Print the resolved scenario as TOML (it reads back with ``--scenario FILE.toml``), with the
     derived cluster size D_c and cluster count C as comments.
 ``aoi-opt instance --out FILE``
-    Realise a scenario with ``--seed`` and write the instance file.
+    Realise a scenario with ``--seed`` and write the instance file; with ``--device-file``
+    the devices (and clusters, start cells) come from a CSV or JSON file.
 ``aoi-opt simulate --policy NAME``
     Score a registered policy on P1 over N episodes: a table, or JSON with ``--json``.
 ``aoi-opt evaluate-plan INSTANCE PLAN``
@@ -221,7 +222,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
             field=f.name,
             dest="scenario_overrides",
             metavar=_METAVARS.get(str(f.type), "JSON"),
-            help=f"{docs[f.name]} (paper: {_toml_value(paper[f.name]) if paper[f.name] is not None else 'none'})",
+            help=f"{docs[f.name]} (paper: {_toml_value(paper[f.name]) if paper.get(f.name) is not None else 'none'})",
         )
     parser.set_defaults(scenario_overrides=None)
 
@@ -302,7 +303,9 @@ def _finite(obj):
 
 
 def _g(x: float) -> str:
-    return "n/a" if not math.isfinite(x) else f"{x:.6g}"
+    from .results import fmt
+
+    return fmt(x)  # 10 significant digits: two results compare at 1e-6
 
 
 def _pm(x: float, ci: float) -> str:
@@ -366,6 +369,13 @@ def _instance_arguments(p: argparse.ArgumentParser) -> None:
         help="instance file to write (JSON)",
     )
     p.add_argument(
+        "--device-file",
+        metavar="FILE",
+        default=None,
+        help="device positions (CSV columns x, y[, cluster], or JSON; see aoi_opt.devices)"
+        " instead of drawing them; --devices N stays the count of drawn ones",
+    )
+    p.add_argument(
         "--seed",
         type=nonnegative_int,
         metavar="N",
@@ -377,13 +387,32 @@ def _instance_arguments(p: argparse.ArgumentParser) -> None:
 
 def _instance_run(args: argparse.Namespace) -> int:
     check_not_an_input(args.out, "--out", args.scenario if args.scenario else None)
-    inst = make_instance(scenario_from_args(args), seed=args.seed)
+    if args.device_file is not None:
+        inst = _instance_from_device_file(args)
+    else:
+        inst = make_instance(scenario_from_args(args), seed=args.seed)
     try:
         inst.save(args.out)
     except OSError as exc:
         raise AoiOptError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     print(f"wrote {args.out}: {_summary(inst)}")
     return 0
+
+
+def _instance_from_device_file(args: argparse.Namespace) -> Instance:
+    """The instance of ``--device-file``; a flag that contradicts the file is refused."""
+    from .devices import instance_from_device_file, read_device_file
+
+    got = read_device_file(args.device_file)
+    given = {name: Scenario.parse_field(name, text) for name, text in args.scenario_overrides or []}
+    file_fields = {**got.scenario_fields, "devices": len(got.devices)}
+    for name, value in given.items():
+        if name in file_fields and file_fields[name] != value:
+            raise AoiOptError(
+                f"--{name.replace('_', '-')} {value!r} contradicts {args.device_file}, which gives"
+                f" {name} = {file_fields[name]!r}; drop one"
+            )
+    return instance_from_device_file(args.device_file, scenario_from_args(args), seed=args.seed)
 
 
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
@@ -462,16 +491,19 @@ def _simulate_run(args: argparse.Namespace) -> int:
         progress=progress,
     )
     if args.json:
+        from .results import make_record, policy_score_fields
+
         print_json(
-            {
-                **score.to_dict(),
-                "batch_size": args.batch_size,
-                "policy_seed": args.policy_seed,
-                "policy_options": options,
-                "instance_seed": inst.seed,
-                "instance_digest": inst.digest,
-                "scenario": inst.scenario.to_dict(),
-            }
+            make_record(
+                "simulate",
+                **policy_score_fields(score),
+                batch_size=args.batch_size,
+                policy_seed=args.policy_seed,
+                policy_options=options,
+                instance_seed=inst.seed,
+                instance_digest=inst.digest,
+                scenario=inst.scenario.to_dict(),
+            )
         )
         return 0
     print(
@@ -485,7 +517,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
                 ),
                 ("P1 objective", f"{_pm(score.objective, score.objective_ci)}  (95% CI)"),
                 ("average AoI", f"{_pm(score.average_aoi, score.average_aoi_ci)}  (95% CI)"),
-                ("power term", _g(score.power_term)),
+                ("mean power term", _g(score.power_term)),
                 ("illegal moves", str(score.illegal_moves)),
             ]
         )
@@ -506,16 +538,15 @@ def _evaluate_plan_run(args: argparse.Namespace) -> int:
     plan = Plan.load(args.plan)
     score = evaluate_plan(inst, plan)
     if args.json:
+        from .results import make_record, plan_score_fields
+
         print_json(
-            {
-                "objective": score.objective,
-                "average_aoi": score.average_aoi,
-                "mean_power_term": score.mean_power_term,
-                "aoi_terms": score.aoi_terms.tolist(),
-                "power_terms": score.power_terms.tolist(),
-                "instance_digest": inst.digest,
-                "plan_meta": plan.meta,
-            }
+            make_record(
+                "evaluate-plan",
+                **plan_score_fields(score),
+                instance_digest=inst.digest,
+                plan_meta=plan.meta,
+            )
         )
         return 0
     print(

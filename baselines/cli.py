@@ -11,6 +11,7 @@ from aoi_opt.cli import Command, check_not_an_input, output_path, positive_int, 
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
 from aoi_opt.milp import MAX_VARIABLES
+from aoi_opt.results import fmt, make_record
 
 from .solve import METHODS, solve
 
@@ -73,7 +74,7 @@ def _save_plan(instance: Instance, result, path: str) -> None:
 
 
 def _fmt(x) -> str:
-    return "-" if x is None else f"{x:.6g}"
+    return fmt(x)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -95,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.plan_out and result.plan is not None:
         _save_plan(instance, result, args.plan_out)
     if args.json:
-        print_json({**result.to_dict(), "instance_digest": instance.digest})
+        print_json(make_record("solve", **result.to_dict(), instance_digest=instance.digest))
     else:
         rows = [
             ("method", result.method),
