@@ -174,6 +174,10 @@ _AT_LEAST_ONE = frozenset(
     {"seeds", "episodes", "eval_episodes", "envs", "repeats", "uavs", "horizons", "horizon",
      "crl_uavs"}
 )  # fmt: skip
+#: Upper bounds of the fields that multiply the number of cells or their size, so that a
+#: budget cannot ask for more cells than memory holds before one runs (seeds = 10^6 would
+#: build tens of millions of cells): the paper's budgets sit far below each.
+_AT_MOST = {"seeds": 1000, "repeats": 10_000, "eval_episodes": 10**7, "episodes": 10**9}
 
 
 def _typed(name: str, value: Any, hint: Any) -> Any:
@@ -195,7 +199,7 @@ def _typed(name: str, value: Any, hint: Any) -> Any:
             raise AoiOptError(f"{field_name}: got {value!r}; must be true or false")
         return value
     if hint is int:
-        return as_int(value, field_name, lo=1 if name in _AT_LEAST_ONE else 0)
+        return as_int(value, field_name, 1 if name in _AT_LEAST_ONE else 0, _AT_MOST.get(name))
     if hint is float:
         return as_float(value, field_name, lo=0.0, lo_open=True)
     if hint is str:

@@ -186,6 +186,7 @@ def test_any_budget_value_is_refused_before_any_cell_in_one_line(capsys, tmp_pat
         ("optimality-gap", "uavs=3", "budget uavs: got 3; must be a list"),
         ("optimality-gap", "seeds=1e400", "budget seeds: got inf"),
         ("optimality-gap", "episodes=0", "budget episodes: got 0"),
+        ("optimality-gap", "seeds=1000000", "budget seeds: got 1000000; must be an integer in [1, 1000]"),
         ("fig-rate", 'mpc_options={"window": -1}', "budget mpc_options: policy 'mpc' rejects"),
         ("fig-uavs", 'mpc_options={"nope": 1}', "budget mpc_options: policy 'mpc' rejects"),
     ],
