@@ -198,7 +198,7 @@ def _fraction_float(text: str) -> float:
     """argparse type: a float, also written as a fraction (``1/64``)."""
     try:
         return float(Fraction(text.strip()))
-    except (ValueError, ZeroDivisionError):
+    except (ValueError, ZeroDivisionError, OverflowError):  # OverflowError: 1e400
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 

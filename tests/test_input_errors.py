@@ -222,3 +222,42 @@ def test_solve_refuses_to_write_its_plan_over_its_instance(capsys, tiny_files, t
     before = path.read_bytes()
     rc, err = run_cli(capsys, ["solve", path, "--method", "greedy", "--plan-out", path])
     assert rc == 2 and "--plan-out" in err and path.read_bytes() == before
+
+
+def _typed_options():
+    """``(command, option, type function)`` of every option of every command with a type."""
+    import argparse
+
+    from aoi_opt.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, command in sub.choices.items():
+        for action in command._actions:
+            if callable(action.type) and action.option_strings:
+                yield name, action.option_strings[-1], action.type
+
+
+def _apply(kind, text) -> None:
+    """``kind(text)``, allowing only what argparse turns into a usage line (exit 2)."""
+    import argparse
+
+    try:
+        kind(text)
+    except (argparse.ArgumentTypeError, TypeError, ValueError):
+        pass
+
+
+def test_every_typed_option_refuses_every_bad_text_the_way_argparse_reports():
+    options = list(_typed_options())
+    assert len(options) > 20  # every command's typed options, plugins included
+    for _command, _option, kind in options:
+        for text in BAD_TEXTS:
+            _apply(kind, text)
+
+
+@SETTINGS
+@given(data=st.data())
+def test_every_typed_option_refuses_any_text_the_way_argparse_reports(data):
+    _command, option, kind = data.draw(st.sampled_from(list(_typed_options())))
+    _apply(kind, data.draw(st.text(max_size=12), label=option))
