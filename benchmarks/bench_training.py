@@ -143,8 +143,9 @@ def measure(make: Callable[[], Trainer], budget_s: float) -> dict:
     """Frames/s, achieved GFLOP/s, limit GFLOP/s and their ratio for one trainer setting."""
     trainer = make()
     _warm(trainer)
-    flops, limit_s = flops_and_limit(trainer)
+    # The rate first: a batch run under the counting modes leaves the process slower after.
     rate = training_rate(trainer, budget_s)
+    flops, limit_s = flops_and_limit(trainer)
     frames_per_batch = len(trainer.seeds) * trainer.config.envs * trainer.sim.horizon
     achieved = flops * rate / frames_per_batch
     limit = flops / limit_s
