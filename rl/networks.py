@@ -81,12 +81,7 @@ class StackedMLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Outputs ``(G, N, out_dim)`` of inputs ``x`` of shape ``(G, N, in_dim)``."""
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu_(x)
-        return x
+        return self.forward_groups(slice(None), x)
 
     def forward_groups(self, groups: slice, x: torch.Tensor) -> torch.Tensor:
         """Outputs ``(K, N, out_dim)`` of the K networks ``groups`` (a slice, e.g. ``u::U``)
@@ -126,15 +121,6 @@ class StackedMLP(nn.Module):
         view.weights, view.biases = tuple(weights), tuple(biases)
         view.groups = weights[0].shape[0]
         return view
-
-    def forward_group(self, g: int, x: torch.Tensor) -> torch.Tensor:
-        """Outputs ``(N, out_dim)`` of network ``g`` alone for inputs ``x`` of shape ``(N, in_dim)``."""
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.addmm(b[g], x, w[g])
-            if i < last:
-                x = torch.relu_(x)
-        return x
 
     @torch.no_grad()
     def forward_saving(self, x: torch.Tensor) -> list[torch.Tensor]:

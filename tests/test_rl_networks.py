@@ -37,7 +37,9 @@ def test_forward_and_gradients_equal_separate_linear_stacks(groups):
     for g in range(groups):
         ref = stacks[g](x[g])
         torch.testing.assert_close(out[g], ref, rtol=1e-5, atol=1e-5)
-        torch.testing.assert_close(net.forward_group(g, x[g]), ref, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(
+            net.forward_groups(slice(g, g + 1), x[g : g + 1])[0], ref, rtol=1e-5, atol=1e-5
+        )
     # The loss is a sum over groups, so each network gets exactly its own gradient.
     out.square().mean(dim=(1, 2)).sum().backward()
     for g in range(groups):
