@@ -77,6 +77,8 @@ FIELDS: dict[str, str] = {
     "extra": "method-specific details",
     "plan": "the plan found, as a plan file body (null if none)",
     "plan_meta": "the plan file's meta (evaluate-plan)",
+    "plan_method": "certify: the method that found the reported plan",
+    "bound_method": "certify: the method that proved the reported bound",
     # bench
     "instances": "per-instance records (bench)",
     "summary": "bench summary: n_instances, mean_gap, worst_gap, worst_id, gap_ci95",

@@ -156,8 +156,9 @@ def _certify_run(args: argparse.Namespace) -> int:
     if args.plan_out:
         _save_plan(instance, result, args.plan_out)
     if args.json:
-        out = result.to_dict()
-        out.update(
+        out = make_record(
+            "certify",
+            **result.to_dict(),
             instance_digest=instance.digest,
             plan_method=result.extra["plan_method"],
             bound_method=result.extra["bound_method"],

@@ -69,6 +69,7 @@ def test_cli_json_and_plan_out(capsys, tmp_path, small_file, small):
     )
     assert rc == 0 and "bound" in err  # progress lines on stderr
     data = json.loads(out)
+    assert (data["format"], data["version"], data["kind"]) == ("aoi-opt/result", 1, "certify")
     for key in ("objective", "bound", "gap", "status", "plan_method", "bound_method"):
         assert key in data
     assert data["status"] == "optimal"
