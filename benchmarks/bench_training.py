@@ -53,6 +53,10 @@ _MATMULS = {
 }
 
 
+class _Operand(tuple):
+    """A recorded tensor operand: ``(shape, stride)``."""
+
+
 class _MatmulRecorder(TorchDispatchMode):
     """Records every matrix product run under it: the op and each tensor's shape and strides."""
 
@@ -63,7 +67,7 @@ class _MatmulRecorder(TorchDispatchMode):
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         if func in _MATMULS:
             layout = tuple(
-                (tuple(a.shape), tuple(a.stride())) if isinstance(a, torch.Tensor) else a
+                _Operand((tuple(a.shape), tuple(a.stride()))) if isinstance(a, torch.Tensor) else a
                 for a in args
             )
             self.calls.append((func, layout))
@@ -84,15 +88,7 @@ def matmul_limit_seconds(calls: list[tuple], repeats: int = 5) -> float:
         return cache[spec]
 
     prepared = [
-        (
-            func,
-            [
-                operand(a)
-                if isinstance(a, tuple) and len(a) == 2 and isinstance(a[0], tuple)
-                else a
-                for a in layout
-            ],
-        )
+        (func, [operand(a) if isinstance(a, _Operand) else a for a in layout])
         for func, layout in calls
     ]
 

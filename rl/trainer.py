@@ -218,7 +218,6 @@ class Trainer:
             seeds=n,
         ).to(self.device)
         s = self.scheme
-        self.groups = s.groups  # networks of one seed
         itemsize = torch.empty((), dtype=s.obs_dtype).element_size()
         need = replay_bytes(self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, itemsize)
         require_memory(
@@ -266,6 +265,11 @@ class Trainer:
     def rngs(self) -> list[np.random.Generator]:
         return [r.rng for r in self.runs]
 
+    @property
+    def _streams(self):
+        """What acting and sampling draw from: the one stream, or one per seed."""
+        return self.rngs if len(self.runs) > 1 else self.rng
+
     # ------------------------------------------------------------------ schedule
     @property
     def total_frames(self) -> int:
@@ -288,7 +292,7 @@ class Trainer:
         per-episode average AoI.
         """
         sim, scheme, learner = self.sim, self.scheme, self.learner
-        rngs = self.rngs if len(self.runs) > 1 else self.rng
+        rngs = self._streams
         n_seeds = len(self.runs)
         scale = self.dqn.reward_scale
         bootstrap = self.dqn.bootstrap_at_horizon
@@ -362,7 +366,7 @@ class Trainer:
         if self.reward_mean is None:  # centering starts from the replay's mean reward
             self.reward_mean = self.replay.reward[:, : len(self.replay)].mean(dim=1)
         offset = self.reward_mean if d.reward_centering else None
-        rngs = self.rngs if len(self.runs) > 1 else self.rng
+        rngs = self._streams
         for _ in range(n):
             batch = self.replay.sample(d.batch_size, rngs)
             self._last_update = self.learner.update(batch, self.scheme.encode, offset)
