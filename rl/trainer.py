@@ -82,6 +82,7 @@ METRIC_FIELDS = (
     "updates",
     "epsilon",
     "wall_s",
+    "cpu_s",
     "frames_per_s",
     "train_average_aoi",
     "train_objective",
@@ -417,6 +418,7 @@ class Trainer:
         bar = self._bar() if progress else None
         results = [SeedResult(run.config.seed) for run in self.runs]
         start_frames, start = self.frames, time.perf_counter()
+        cpu_start = time.process_time()
         interrupted = False
         try:
             while self.episodes_done < c.episodes and not stop["requested"]:
@@ -433,7 +435,7 @@ class Trainer:
                 checkpointing = last or _crossed(before, self.episodes_done, c.checkpoint_every)
                 for i, (run, st, res) in enumerate(zip(self.runs, stats, results, strict=True)):
                     run.recent_aoi.extend(st["per_episode_aoi"].tolist())
-                    row = self._row(st, wall, fps)
+                    row = self._row(st, wall, time.process_time() - cpu_start, fps)
                     if evaluating:
                         score = self._evaluate_into(row, i)
                         if last:
@@ -487,7 +489,9 @@ class Trainer:
             if run.out_dir is not None:
                 self.save_seed(i, exact=exact)
 
-    def _row(self, stats: dict, wall: float, fps: float) -> dict:
+    def _row(self, stats: dict, wall: float, cpu: float, fps: float) -> dict:
+        """One ``metrics.csv`` row; ``wall`` and ``cpu`` (process CPU time, every thread) are
+        seconds since this call of :meth:`train` started."""
         row = dict.fromkeys(METRIC_FIELDS, "")
         row.update(
             episodes=self.episodes_done,
@@ -495,6 +499,7 @@ class Trainer:
             updates=self.learner.updates,
             epsilon=round(self.epsilon(), 6),
             wall_s=round(wall, 3),
+            cpu_s=round(cpu, 3),
             frames_per_s=round(fps, 1),
             train_average_aoi=stats["average_aoi"],
             train_objective=stats["objective"],
@@ -573,8 +578,12 @@ class Trainer:
     @staticmethod
     def _append_metrics(path: Path, row: dict) -> None:
         new = not path.exists()
+        fields = METRIC_FIELDS
+        if not new:  # a folder written by an older version keeps its own columns
+            with path.open(newline="") as fh:
+                fields = next(csv.reader(fh), None) or METRIC_FIELDS
         with path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
+            writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore", restval="")
             if new:
                 writer.writeheader()
             writer.writerow(row)

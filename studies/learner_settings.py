@@ -110,11 +110,14 @@ class LearnerSettings(Study):
     budget_class = SettingsBudget
 
     def cells(self, b: SettingsBudget) -> list[Cell]:
+        """The cells, candidate by candidate in the budget's order (so a run stopped part-way
+        holds whole candidates) and, within one, the largest swarm first (the longest jobs
+        start first, so that the workers finish together)."""
         out = []
-        for u in b.uavs:
-            inst = instance_spec(b.preset, b.instance_seed, uavs=u)
-            for method in b.methods:
-                for cand in b.candidates:
+        for cand in b.candidates:
+            for u in sorted(b.uavs, reverse=True):
+                inst = instance_spec(b.preset, b.instance_seed, uavs=u)
+                for method in b.methods:
                     for s in range(b.seeds):
                         out.append(
                             Cell.make(
@@ -156,7 +159,8 @@ class LearnerSettings(Study):
             "final avg AoI",
             "best P1 (evaluations)",
             "job wall, min",
-            "min to paper's AoI (seeds reaching it)",
+            "job CPU, min",
+            "CPU min to paper's AoI (seeds reaching it)",
         ]
         table = markdown_table(headers, rows)
         files = []
@@ -168,8 +172,10 @@ class LearnerSettings(Study):
             f"Paper scenario preset `{b.preset}`, instance seed {b.instance_seed}; "
             f"{b.describe()}. Final values: the final networks, mean ± 95% CI over the seeds; "
             "best: the lowest greedy evaluation, mean over seeds; job wall: the seeds trained "
-            "together; time to the paper's AoI: wall time into the run of a seed's first "
-            "evaluation at or below it, mean over the seeds that reach it.",
+            "together, wall clock and process CPU time (one thread per job: the CPU time is the wall "
+            "time the job takes on a core of its own, whatever else ran beside it); time to the "
+            "paper's AoI: CPU time into the job of a seed's first evaluation at or below it, "
+            "mean over the seeds that reach it.",
             "",
             table,
             "",
@@ -192,6 +198,7 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
         min(_finite(r.get("curve", {}).get("eval_objective", [])), default=math.nan) for r in res
     )
     wall = summary(r["train_wall_s"] / 60 for r in res)
+    cpu = summary(r.get("train_cpu_s", math.nan) / 60 for r in res)
     target = PAPER_AOI.get(u)
     reach = [t for t in (_time_to(r, target) for r in res) if t is not None] if target else []
     reach_text = "n/a" if target is None else (
@@ -205,6 +212,7 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
         _pm(aoi),
         fmt(best["mean"]),
         fmt(wall["mean"], 3),
+        fmt(cpu["mean"], 3),
         reach_text,
     ]
 
@@ -221,13 +229,13 @@ def _finite(values):
 
 
 def _time_to(result: dict, target: float) -> float | None:
-    """Wall seconds into training of the first evaluation with average AoI <= ``target``."""
+    """Seconds into training (process CPU time; wall time for records made before it was
+    recorded) of the first evaluation with average AoI <= ``target``."""
     curve = result.get("curve", {})
-    for aoi, wall in zip(
-        curve.get("eval_average_aoi", []), curve.get("eval_wall_s", []), strict=False
-    ):
+    times = curve.get("eval_cpu_s") or curve.get("eval_wall_s", [])
+    for aoi, seconds in zip(curve.get("eval_average_aoi", []), times, strict=False):
         if aoi is not None and math.isfinite(aoi) and aoi <= target:
-            return float(wall)
+            return float(seconds)
     return None
 
 

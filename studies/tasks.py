@@ -167,8 +167,8 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
     The seeds are trained together in one process, as one stack of networks
     (:class:`rl.trainer.Trainer` with ``seeds``); each seed's networks equal those of the
     seed trained alone, so each result equals its cell's :func:`learner_task` result, but
-    for the timings: ``train_wall_s`` is the batch's wall time, ``frames_per_s`` each seed's
-    share of the batch's rate, and ``seeds_together`` says how many seeds shared them.
+    for the timings: ``train_wall_s`` is the batch's wall time (``train_cpu_s`` its process CPU
+    time), ``frames_per_s`` each seed's share of the batch's rate, and ``seeds_together`` says how many seeds shared them.
     """
     import torch
 
@@ -183,10 +183,10 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
     dqn = DQNConfig(**first.get("dqn", {}))
     torch.set_num_threads(config.threads)
     trainer = Trainer(inst, config, dqn, seeds=seeds if len(seeds) > 1 else None)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     # Greedy evaluations only where the cell asks for them (train.eval_every > 0).
     result = trainer.train(progress=False, evaluate=config.eval_every > 0)
-    train_wall = time.perf_counter() - t0
+    train_wall, train_cpu = time.perf_counter() - t0, time.process_time() - cpu0
     if result.interrupted:
         raise KeyboardInterrupt
     out = []
@@ -205,6 +205,7 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
                 eval_objective=[r["eval_objective"] for r in evals],
                 eval_average_aoi=[r["eval_average_aoi"] for r in evals],
                 eval_wall_s=[r["wall_s"] for r in evals],
+                eval_cpu_s=[r["cpu_s"] for r in evals],
             )
         out.append(
             {
@@ -212,6 +213,7 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
                 **_score(trainer.policy(index), inst, params),
                 "train_episodes": result.episodes_done,
                 "train_wall_s": train_wall,
+                "train_cpu_s": train_cpu,
                 "frames_per_s": result.frames_per_s / len(seeds),
                 "seeds_together": len(seeds),
                 "curve": curve,

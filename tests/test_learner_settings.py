@@ -30,6 +30,10 @@ def test_quick_settings_study_writes_curves_and_a_row_per_setting(tmp_path):
         curve = r["result"]["curve"]
         assert curve["eval_episodes"] == [32, 64]
         assert len(curve["eval_objective"]) == len(curve["eval_wall_s"]) == 2
+        assert (
+            len(curve["eval_cpu_s"]) == 2 and 0 < curve["eval_cpu_s"][0] <= curve["eval_cpu_s"][1]
+        )
+        assert 0 < r["result"]["train_cpu_s"]
     table = outcome.report.table
     assert "| PCo-MARL | 2 | defaults |" in table and "| PCo-MARL | 2 | 1/16 double |" in table
     assert (tmp_path / "learner-settings-objective.png").exists()
@@ -40,6 +44,8 @@ def test_time_to_target_is_the_first_evaluation_at_or_below_it():
     result = {"curve": {"eval_average_aoi": [3.0, 2.5, 1.8, 2.0], "eval_wall_s": [10, 20, 30, 40]}}
     assert _time_to(result, 2.6) == 20
     assert _time_to(result, 1.0) is None
+    result["curve"]["eval_cpu_s"] = [8, 16, 24, 32]  # CPU time is preferred where recorded
+    assert _time_to(result, 2.6) == 16
 
 
 def test_unknown_candidates_are_refused_before_any_cell():
