@@ -82,7 +82,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         type=positive_int,
         default=d.envs,
         metavar="B",
-        help=f"{docs['envs']} (default: {d.envs})",
+        help=docs["envs"],
     )
     g.add_argument(
         "--train-seed",
@@ -178,7 +178,7 @@ def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(DQNConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
-        help_text = f"{docs[f.name]} (default: {default})"
+        help_text = docs[f.name] + ("" if default is None else f" (default: {default})")
         if isinstance(default, bool):
             g.add_argument(
                 flag,
@@ -198,7 +198,7 @@ def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:
                 help=help_text,
             )
         else:
-            kind = type(default)
+            kind = f.metadata["kind"]
             g.add_argument(
                 flag,
                 dest=f"dqn_{f.name}",

@@ -4,13 +4,14 @@
 Adam with learning rate 1e-4, gamma = 0.99 and the MSE loss; everything else is this project's
 choice, made to learn well on the batched trainer and written down here:
 
-* ``replay_size`` 100 000 frames per learner, ``batch_size`` 128, ``learning_starts`` 2 000
-  frames (about 33 episodes of 60 frames) before the first gradient step;
-* ``updates_per_frame`` 1/64: with B = 64 parallel episodes, one gradient step per batched
-  frame on 128 transitions per learner (each transition is replayed about twice). This is
-  sized for the paper's budget of 100 000 episodes (6 million frames, about 94 000 gradient
-  steps) and is what makes it run in minutes on a CPU; short budgets on small instances
-  learn better with more steps per frame (the quality test uses 1/4);
+* ``replay_size`` 100 000 frames per learner, ``batch_size`` 128;
+* settings that follow the budget (:func:`budget_defaults`, where left at None): at the
+  paper's budget of 100 000 episodes (6 million frames) B = 64 parallel episodes,
+  ``updates_per_frame`` 1/64 (one gradient step per batched frame on 128 transitions per
+  learner, each transition replayed about twice: about 94 000 gradient steps) and
+  ``learning_starts`` 2 000 frames; a short run plays at least 25 batches of episodes, takes
+  about 10 000 gradient steps in all (at most one per frame) and starts learning after a
+  tenth of its frames, so that 400 episodes of the small scenario learn too;
 * epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames;
 * hard target updates every 250 gradient steps (soft updates with ``tau`` as an option);
 * rewards are multiplied by ``reward_scale`` = 0.1 before learning (a positive scale changes no
@@ -24,7 +25,7 @@ choice, made to learn well on the batched trainer and written down here:
 * the horizon is a time limit, not a terminal state: the last frame's target bootstraps from the
   next state (``bootstrap_at_horizon``), since the state does not show the frame number.
 
-:class:`TrainConfig` holds the run: scheme, episodes, parallel episodes, seed, evaluation and
+:class:`TrainConfig` holds the run: scheme, episodes, parallel episodes (B), seed, evaluation and
 checkpoint periods, output folder, threads, device.
 """
 
@@ -39,7 +40,7 @@ from aoi_opt.validate import as_float, as_int, as_list
 
 from .errors import RLConfigError
 
-__all__ = ["DQNConfig", "TrainConfig", "SCHEMES"]
+__all__ = ["DQNConfig", "TrainConfig", "SCHEMES", "budget_defaults"]
 
 # Upper bounds, so that a setting can never ask for more memory than a machine holds (each
 # with the memory it implies): hidden layers of at most 4 096 units (a 4 096 x 4 096 layer is
@@ -57,8 +58,9 @@ MAX_JOINT_ACTIONS = 1 << 22
 SCHEMES: tuple[str, ...] = ("c-rl", "co-marl", "pco-marl", "d-marl")
 
 
-def _f(default, doc: str):
-    return field(default=default, metadata={"doc": doc})
+def _f(default, doc: str, kind: type | None = None):
+    """A documented field; ``kind`` is the value type of a field whose default is None."""
+    return field(default=default, metadata={"doc": doc, "kind": kind or type(default)})
 
 
 class _Config:
@@ -96,8 +98,12 @@ class DQNConfig(_Config):
     double: bool = _f(False, "Double DQN targets (online arg-max, target value)")
     replay_size: int = _f(100_000, "replay capacity, frames per learner")
     batch_size: int = _f(128, "transitions per learner per gradient step")
-    learning_starts: int = _f(2_000, "frames stored before the first gradient step")
-    updates_per_frame: float = _f(1 / 64, "gradient steps per training frame (of one episode)")
+    learning_starts: int | None = _f(
+        None, "frames stored before the first gradient step (none: from the budget)", int
+    )
+    updates_per_frame: float | None = _f(
+        None, "gradient steps per training frame, of one episode (none: from the budget)", float
+    )
     eps_start: float = _f(1.0, "exploration rate at the start")
     eps_end: float = _f(0.05, "exploration rate after the decay")
     eps_decay: float = _f(0.5, "fraction of the training frames over which epsilon decays linearly")
@@ -119,7 +125,9 @@ class DQNConfig(_Config):
             raise RLConfigError("hidden", f"need 1 to {MAX_LAYERS} widths, got {len(widths)}")
         hidden = tuple(as_int(h, "hidden", 1, MAX_WIDTH, RLConfigError) for h in widths)
         object.__setattr__(self, "hidden", hidden)
-        _positive(self, "lr", "reward_scale", "huber_delta", "updates_per_frame", "centering_rate")
+        _positive(self, "lr", "reward_scale", "huber_delta", "centering_rate")
+        if self.updates_per_frame is not None:
+            _positive(self, "updates_per_frame")
         gamma = as_float(self.gamma, "gamma", 0.0, 1.0, error=RLConfigError)
         if gamma == 1.0:
             raise RLConfigError("gamma", f"must lie in [0, 1), got {self.gamma}")
@@ -128,7 +136,8 @@ class DQNConfig(_Config):
         _choice(self, "target_update", ("hard", "soft"))
         _int_at_least(self, "replay_size", 1, MAX_REPLAY)
         _int_at_least(self, "batch_size", 1, MAX_REPLAY)
-        _int_at_least(self, "learning_starts", 1)
+        if self.learning_starts is not None:
+            _int_at_least(self, "learning_starts", 1)
         _int_at_least(self, "target_period", 1)
         for name in ("eps_start", "eps_end", "eps_decay", "tau"):
             object.__setattr__(
@@ -145,7 +154,7 @@ class TrainConfig(_Config):
 
     scheme: str = _f("pco-marl", f"learning scheme: {', '.join(SCHEMES)}")
     episodes: int = _f(1000, "training episodes in all")
-    envs: int = _f(64, "episodes played in parallel (B)")
+    envs: int | None = _f(None, "episodes played in parallel, B (none: from the budget)", int)
     seed: int = _f(0, "seed of the networks, exploration and replay sampling")
     eval_every: int = _f(0, "episodes between greedy evaluations (0: only at the end)")
     eval_episodes: int = _f(100, "episodes of each greedy evaluation")
@@ -165,7 +174,8 @@ class TrainConfig(_Config):
     def __post_init__(self):
         _choice(self, "scheme", SCHEMES)
         _int_at_least(self, "episodes", 1)
-        _int_at_least(self, "envs", 1, MAX_ENVS)
+        if self.envs is not None:
+            _int_at_least(self, "envs", 1, MAX_ENVS)
         _int_at_least(self, "eval_episodes", 1)
         _int_at_least(self, "threads", 1, 1024)
         _int_at_least(self, "max_joint_actions", 1, MAX_JOINT_ACTIONS)
@@ -194,3 +204,44 @@ def _int_at_least(cfg, name, lo, hi=None):
     if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
         bound = f"an integer >= {lo}" if hi is None else f"an integer in [{lo}, {hi}]"
         raise RLConfigError(name, f"must be {bound}, got {v!r}")
+
+
+#: Budget-following defaults (:func:`budget_defaults`): at least this many batches of parallel
+#: episodes, at most this many episodes in parallel, about this many gradient steps in a short
+#: run, and never fewer steps per frame than the floor (the paper-scale setting).
+MIN_BATCHES = 25
+MAX_DEFAULT_ENVS = 64
+SHORT_RUN_STEPS = 10_000
+MIN_UPDATES_PER_FRAME = 1 / 64
+MAX_LEARNING_STARTS = 2_000
+
+
+def budget_defaults(
+    config: TrainConfig, dqn: DQNConfig, horizon: int
+) -> tuple[TrainConfig, DQNConfig]:
+    """``config`` and ``dqn`` with every setting left at None filled in from the budget.
+
+    With ``F = episodes * horizon`` training frames (of one episode each):
+
+    * ``envs`` B = min(64, episodes // 25), at least 1: a short run plays at least 25 batches
+      of episodes, so that the policy that collects the data improves between them;
+    * ``updates_per_frame`` = min(1, max(1/64, 10 000 / F)): a paper-scale run (6 million
+      frames) takes 1/64 gradient step per frame; a short one takes about 10 000 steps in all,
+      at most one per frame (400 episodes of the small scenario, 4 800 frames: 1 per frame);
+    * ``learning_starts`` = min(2 000, F // 10), at least 1: a short run starts learning after a
+      tenth of its frames.
+
+    A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
+    run keeps them even when its budget is raised.
+    """
+    frames = config.episodes * int(horizon)
+    if config.envs is None:
+        config = config.replace(envs=max(1, min(MAX_DEFAULT_ENVS, config.episodes // MIN_BATCHES)))
+    changes = {}
+    if dqn.updates_per_frame is None:
+        changes["updates_per_frame"] = min(
+            1.0, max(MIN_UPDATES_PER_FRAME, SHORT_RUN_STEPS / frames)
+        )
+    if dqn.learning_starts is None:
+        changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
+    return config, (dqn.replace(**changes) if changes else dqn)

@@ -66,7 +66,7 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from .config import DQNConfig, TrainConfig
+from .config import DQNConfig, TrainConfig, budget_defaults
 from .dqn import DQNLearner
 from .errors import CheckpointError, RLConfigError
 from .policy import LearnedPolicy
@@ -204,7 +204,10 @@ class Trainer:
             raise RLConfigError("seeds", f"need one or more distinct seeds, got {list(seeds)}")
         self.instance = instance
         self.seeds = seeds
-        self.dqn = dqn if dqn is not None else DQNConfig()
+        # Settings left at None follow the budget; the filled-in values are what is stored.
+        config, self.dqn = budget_defaults(
+            config, dqn if dqn is not None else DQNConfig(), instance.scenario.horizon
+        )
         several = len(seeds) > 1
         self.runs = [_SeedRun(self._seed_config(config, x, several), config.envs) for x in seeds]
         self.config = self.runs[0].config if len(seeds) == 1 else config

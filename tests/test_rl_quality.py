@@ -8,7 +8,8 @@ robin and also fly to where serving is cheap. Budget: 4 000 episodes (48 000 fra
 gradient steps of 128 transitions per batched frame of 64 episodes, about half a minute per
 scheme here. Over training seeds 0-5 both schemes reach 1.75-1.77 (the 2-cycle optimum
 of this instance is about 1.748); the test asks for 5% below round robin and 25% below the
-random walk.
+random walk. A short run with the budget-following defaults (400 episodes, no setting given)
+must beat round robin too.
 """
 
 from __future__ import annotations
@@ -47,3 +48,12 @@ def test_learned_scheme_beats_round_robin_and_random_walk(scheme, small_instance
         score.to_dict(),
         baseline_scores,
     )
+
+
+def test_a_short_run_with_the_defaults_beats_round_robin(small_instance, baseline_scores):
+    # aoi-opt train --scheme pco-marl --scenario small --episodes 400, nothing else given:
+    # the defaults follow the budget (16 parallel episodes, 1 gradient step per frame).
+    trainer = Trainer(small_instance, TrainConfig(scheme="pco-marl", episodes=400, seed=0))
+    assert (trainer.config.envs, trainer.dqn.updates_per_frame) == (16, 1.0)
+    score = trainer.train(progress=False).final_eval
+    assert score.objective < baseline_scores["round-robin"], (score.to_dict(), baseline_scores)

@@ -13,7 +13,7 @@ import torch
 
 from aoi_opt import Scenario, make_instance
 from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.config import DQNConfig, TrainConfig
+from rl.config import DQNConfig, TrainConfig, budget_defaults
 from rl.errors import CheckpointError, RLConfigError
 from rl.trainer import METRIC_FIELDS, Trainer
 
@@ -171,3 +171,41 @@ def test_bad_checkpoints_and_settings_are_refused(tmp_path):
         TrainConfig(scheme="dqn")
     with pytest.raises(RLConfigError, match="nope"):
         DQNConfig.from_dict({"nope": 1})
+
+
+def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
+    paper = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60)
+    assert (paper[0].envs, paper[1].updates_per_frame, paper[1].learning_starts) == (
+        64,
+        1 / 64,
+        2_000,
+    )
+    short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12)
+    assert (short[0].envs, short[1].updates_per_frame, short[1].learning_starts) == (16, 1.0, 480)
+    middle = budget_defaults(TrainConfig(episodes=2_000), DQNConfig(), horizon=12)
+    assert middle[1].updates_per_frame == pytest.approx(10_000 / 24_000)
+    given = DQNConfig(updates_per_frame=0.5, learning_starts=7)
+    assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12) == (
+        TrainConfig(episodes=400, envs=3),
+        given,
+    )
+    # The trainer stores the filled-in values: a resumed run with a raised budget keeps them.
+    out = tmp_path / "run"
+    tr = Trainer(
+        inst, _cfg("pco-marl", out_dir=str(out), envs=None), DQN.replace(learning_starts=None)
+    )
+    tr.train(progress=False, evaluate=False)
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["dqn_config"]["learning_starts"] == 24 * 6 // 10 and cfg["train_config"]["envs"] == 1
+    again = Trainer.resume(out, episodes=48)
+    assert again.dqn.learning_starts == 14 and again.config.envs == 1
+
+
+def test_a_metrics_file_of_an_older_version_keeps_its_columns(inst, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    old = [f for f in METRIC_FIELDS if f != "cpu_s"]
+    (out / "metrics.csv").write_text(",".join(old) + "\n")
+    Trainer._append_metrics(out / "metrics.csv", dict.fromkeys(METRIC_FIELDS, 1))
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert list(rows[0]) == old and len(rows) == 1
