@@ -53,6 +53,7 @@ MAX_LAYERS = 16
 MAX_REPLAY = 10**7
 MAX_ENVS = 10**5
 MAX_JOINT_ACTIONS = 1 << 22
+MAX_N_STEP = 64
 
 #: The four learning schemes of the paper (Section III-B), by CLI name.
 SCHEMES: tuple[str, ...] = ("c-rl", "co-marl", "pco-marl", "d-marl")
@@ -96,6 +97,7 @@ class DQNConfig(_Config):
     loss: str = _f("mse", "TD loss: 'mse' (paper) or 'huber'")
     huber_delta: float = _f(1.0, "Huber loss threshold, in scaled reward units")
     double: bool = _f(False, "Double DQN targets (online arg-max, target value)")
+    n_step: int = _f(1, "return length: n-step TD targets (1: one-step, the paper)")
     replay_size: int = _f(100_000, "replay capacity, frames per learner")
     batch_size: int = _f(128, "transitions per learner per gradient step")
     learning_starts: int | None = _f(
@@ -139,6 +141,7 @@ class DQNConfig(_Config):
         if self.learning_starts is not None:
             _int_at_least(self, "learning_starts", 1)
         _int_at_least(self, "target_period", 1)
+        _int_at_least(self, "n_step", 1, MAX_N_STEP)
         for name in ("eps_start", "eps_end", "eps_decay", "tau"):
             object.__setattr__(
                 self, name, as_float(getattr(self, name), name, 0.0, 1.0, error=RLConfigError)

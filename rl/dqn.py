@@ -11,6 +11,7 @@ the legal actions only. TD targets take the same masked maximum at the next stat
 
     y = scale * r + gamma * (1 - done) * max_{a' legal} Q_target(s', a')
 
+(n-step returns, :mod:`rl.nstep`: r the k-frame discounted return and gamma^k for gamma).
 (Double DQN: the online network picks a', the target network values it). The loss is the mean
 over a batch of ``(Q(s, a) - y)^2`` (or Huber) per network, summed over the G networks so that
 each network gets exactly the gradient it would get alone; Adam is elementwise, so one Adam over
@@ -301,8 +302,7 @@ class DQNLearner(QNetworks):
         else:
             v_next = mask_illegal(q_next, batch.next_legal, self.n_clusters).amax(-1)
             acts = self.online.forward_saving(both[:, :n])
-        reward = batch.reward if reward_offset is None else batch.reward - reward_offset[:, None]
-        y = reward + cfg.gamma * (~batch.done) * v_next
+        y = self._targets(batch, v_next, reward_offset)
         index = batch.action.unsqueeze(-1)
         q = acts[-1].gather(-1, index).squeeze(-1)
         diff = q - y
@@ -316,6 +316,19 @@ class DQNLearner(QNetworks):
         self.updates += 1
         self._update_target()
         return StepStats(q, y, diff, self.seeds, cfg.loss, cfg.huber_delta)
+
+    def _targets(self, batch: Batch, v_next: torch.Tensor, offset: torch.Tensor | None):
+        """TD targets ``(G, N)``: ``r - c + gamma (1 - done) v_next``; for a k-frame return the
+        centring offset c is taken once per frame, ``c (1 - gamma^k) / (1 - gamma)``, and the
+        bootstrap discount is ``gamma^k``."""
+        gamma = self.cfg.gamma
+        if batch.discount is None:
+            reward = batch.reward if offset is None else batch.reward - offset[:, None]
+            return reward + gamma * (~batch.done) * v_next
+        reward = batch.reward
+        if offset is not None:
+            reward = reward - offset[:, None] * ((1.0 - batch.discount) / (1.0 - gamma))
+        return reward + batch.discount * (~batch.done) * v_next
 
     def _adam_step(self) -> None:
         """``optimizer.step()``; with fused Adam, its kernel called directly once the state

@@ -2,7 +2,8 @@
 
 One slot holds one frame of one episode: for every learner g its raw observation, action,
 reward and next raw observation, the legal moves at the next state of the K UAVs its action
-controls (K = 1 for the MARL schemes, U for C-RL) and whether the next state is terminal.
+controls (K = 1 for the MARL schemes, U for C-RL) and whether the next state is terminal; with
+n-step returns (:mod:`rl.nstep`) also the discount ``gamma^k`` of the slot's next state.
 Observations are stored raw and compact (small integers: cells, ages, chosen actions; see
 :mod:`rl.schemes`), and turned into network inputs only when sampled.
 
@@ -34,6 +35,8 @@ class Batch:
     reward : Tensor of float32, shape (G, N)
     next_legal : Tensor of bool, shape (G, N, K, 5)
     done : Tensor of bool, shape (G, N)
+    discount : Tensor of float32, shape (G, N), or None
+        ``gamma^k`` of each transition's next state (n-step returns); None: gamma (one step).
     """
 
     observations: torch.Tensor
@@ -41,6 +44,7 @@ class Batch:
     reward: torch.Tensor
     next_legal: torch.Tensor
     done: torch.Tensor
+    discount: torch.Tensor | None = None
 
     @classmethod
     def of(cls, obs, action, reward, next_obs, next_legal, done) -> Batch:
@@ -64,13 +68,18 @@ class Batch:
 
 
 def replay_bytes(
-    capacity: int, groups: int, raw_dim: int, controlled: int = 1, obs_itemsize: int = 2
+    capacity: int,
+    groups: int,
+    raw_dim: int,
+    controlled: int = 1,
+    obs_itemsize: int = 2,
+    discounted: bool = False,
 ) -> int:
     """Bytes a :class:`Replay` of these sizes allocates: per slot and learner a state and a
     next state (``2 R`` integers), an int64 action, a float32 reward and ``5 K`` legal flags,
-    plus one done flag per slot."""
+    plus one done flag (and, ``discounted``, a float32 discount) per slot."""
     per_slot = groups * (2 * raw_dim * obs_itemsize + 8 + 4 + 5 * controlled) + 1
-    return int(capacity) * per_slot
+    return int(capacity) * (per_slot + 4 * bool(discounted))
 
 
 class Replay:
@@ -90,6 +99,8 @@ class Replay:
         Integer dtype of the raw observations.
     device : str or torch.device
         Where the buffer lives (sampled batches come out there).
+    discounted : bool
+        Keep a discount per slot (n-step returns); :meth:`add` then takes one per block.
     """
 
     def __init__(
@@ -100,6 +111,7 @@ class Replay:
         controlled: int = 1,
         obs_dtype: torch.dtype = torch.int16,
         device: str | torch.device = "cpu",
+        discounted: bool = False,
     ):
         if capacity < 1 or groups < 1 or raw_dim < 1 or controlled < 1:
             raise ValueError("capacity, groups, raw_dim and controlled must be >= 1")
@@ -113,6 +125,7 @@ class Replay:
         self.reward = torch.zeros(g, n, dtype=torch.float32, device=dev)
         self.next_legal = torch.zeros(g, n, controlled, 5, dtype=torch.bool, device=dev)
         self.done = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.discount = torch.zeros(n, dtype=torch.float32, device=dev) if discounted else None
         self.pos = 0
         self.size = 0
         self._group_index = torch.arange(g, device=dev)[:, None]
@@ -136,7 +149,7 @@ class Replay:
     def __len__(self) -> int:
         return self.size
 
-    def add(self, obs, action, reward, next_obs, next_legal, done) -> None:
+    def add(self, obs, action, reward, next_obs, next_legal, done, discount=None) -> None:
         """Store B frames.
 
         Parameters
@@ -146,7 +159,11 @@ class Replay:
         reward : Tensor, shape (G, B)
         next_legal : Tensor of bool, shape (G, B, K, 5)
         done : Tensor of bool, shape (B,)
+        discount : float
+            ``gamma^k`` of the B next states (a discounted replay only).
         """
+        if (discount is None) != (self.discount is None):
+            raise ValueError("a discount is given exactly when the replay keeps discounts")
         b = obs.shape[1]
         if b > self.capacity:  # keep only the newest frames
             keep = slice(b - self.capacity, b)
@@ -168,6 +185,8 @@ class Replay:
         self.reward[:, idx] = reward.to(self.device, torch.float32)
         self.next_legal[:, idx] = next_legal.to(self.device)
         self.done[idx] = done.to(self.device)
+        if self.discount is not None:
+            self.discount[idx] = float(discount)
         self.pos = int((self.pos + b) % self.capacity)
         self.size = min(self.size + b, self.capacity)
 
@@ -200,12 +219,17 @@ class Replay:
 
         pair_rows = (self._pair_rows + idx[:, None, :]).reshape(-1)
         observations = self.pairs.reshape(g * 2 * n, -1).index_select(0, pair_rows)
+        slots = idx.reshape(-1)
+        discount = None
+        if self.discount is not None:
+            discount = self.discount.index_select(0, slots).reshape(g, batch)
         return Batch(
             observations=observations.reshape(g, 2 * batch, -1),
             action=take(self.action),
             reward=take(self.reward),
             next_legal=take(self.next_legal),
-            done=self.done.index_select(0, idx.reshape(-1)).reshape(g, batch),
+            done=self.done.index_select(0, slots).reshape(g, batch),
+            discount=discount,
         )
 
     # ------------------------------------------------------------------ checkpoints
@@ -221,6 +245,8 @@ class Replay:
         keep = slice(None) if groups is None else groups
         out = {name: getattr(self, name)[keep, :n].clone() for name in self._FIELDS}
         out.update(done=self.done[:n].clone(), pos=self.pos, size=n, capacity=self.capacity)
+        if self.discount is not None:
+            out["discount"] = self.discount[:n].clone()
         return out
 
     def load_state_dict(self, state: dict, groups: slice | None = None) -> None:
@@ -242,7 +268,12 @@ class Replay:
                 )
             dst.zero_()
             dst[:, :n] = src
+        if ("discount" in state) != (self.discount is not None):
+            raise ValueError("replay discounts (n-step returns) do not match this replay's")
         self.done.zero_()
         self.done[:n] = state["done"]
+        if self.discount is not None:
+            self.discount.zero_()
+            self.discount[:n] = state["discount"]
         self.pos = int(state["pos"])
         self.size = n

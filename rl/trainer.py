@@ -69,6 +69,7 @@ from .checkpoint import (
 from .config import DQNConfig, TrainConfig, budget_defaults
 from .dqn import DQNLearner
 from .errors import CheckpointError, RLConfigError
+from .nstep import NStepWindow
 from .policy import LearnedPolicy
 from .replay import Replay, replay_bytes
 from .schemes import make_scheme
@@ -223,7 +224,10 @@ class Trainer:
         ).to(self.device)
         s = self.scheme
         itemsize = torch.empty((), dtype=s.obs_dtype).element_size()
-        need = replay_bytes(self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, itemsize)
+        discounted = self.dqn.n_step > 1
+        need = replay_bytes(
+            self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, itemsize, discounted
+        )
         require_memory(
             need,
             f"the replay of {n} seed(s) x {s.groups} learner(s)",
@@ -239,8 +243,16 @@ class Trainer:
             device=self.device,
         )
         self.replay = Replay(
-            self.dqn.replay_size, n * s.groups, s.raw_dim, s.controlled, s.obs_dtype, self.device
+            self.dqn.replay_size,
+            n * s.groups,
+            s.raw_dim,
+            s.controlled,
+            s.obs_dtype,
+            self.device,
+            discounted=discounted,
         )
+        # n-step returns: the frames waiting for their return (empty between batches).
+        self.window = NStepWindow(self.dqn.n_step, self.dqn.gamma) if discounted else None
         self.episodes_done = 0
         self.frames = 0  # episode-frames of each seed
         self.update_credit = 0.0
@@ -323,13 +335,14 @@ class Trainer:
             done = np.zeros(batch, dtype=bool) if bootstrap else out.done[:batch]
             scaled = torch.from_numpy(np.ascontiguousarray(rewards * scale, dtype=np.float32))
             scaled = scaled.to(self.device)
-            self.replay.add(
+            self._store(
                 raw,
                 torch.from_numpy(actions),
                 scaled,
                 next_raw,
                 torch.from_numpy(np.ascontiguousarray(scheme.group_legal(out.legal))),
                 torch.from_numpy(done),
+                last=t == horizon - 1,
             )
             reward_sum += scaled.sum(dim=1, dtype=torch.float64)
             self._learn(batch)
@@ -355,6 +368,19 @@ class Trainer:
             }
             for i, run in enumerate(self.runs)
         ]
+
+    def _store(self, obs, action, reward, next_obs, next_legal, done, last: bool) -> None:
+        """Write one frame into the replay: as it is (one-step returns), or through the
+        n-step window (:mod:`rl.nstep`), which writes the transition it completes and, at
+        the episodes' last frame, every pending one."""
+        if self.window is None:
+            self.replay.add(obs, action, reward, next_obs, next_legal, done)
+            return
+        ready = self.window.push(obs, action, reward, next_obs, next_legal, done)
+        if last:
+            ready += self.window.flush(next_obs, next_legal, done)
+        for tr in ready:
+            self.replay.add(*tr)
 
     def _track_reward(self, batch_mean: torch.Tensor) -> None:
         """Reward centering: ``r_mean += rate * (mean of the last batch of episodes - r_mean)``."""

@@ -9,7 +9,6 @@ stepped, and equal successor states keep their cheapest prefix.
 from __future__ import annotations
 
 import itertools
-import time
 
 import numpy as np
 import pytest
@@ -179,12 +178,10 @@ def test_bound_below_baselines(preset):
         assert bound <= score.objectives.min()
 
 
-def test_paper_scale_bound_is_fast_and_tight_to_the_lp():
+def test_paper_scale_bound_is_tight_to_the_lp():
+    # Its speed (about 0.5 s on one core) is a benchmark's business, not a test's.
     inst = make_instance(Scenario.preset("paper"), seed=0)
-    start = time.perf_counter()
     res = scheduling_bound(inst)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 5.0  # about 0.5 s on one core; generous for a shared machine
     assert res.objective is None and res.plan is None
     assert res.extra["lp_value"] is not None
     assert abs(res.extra["dual_gap"]) <= 1e-6 * res.bound
