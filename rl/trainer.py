@@ -258,6 +258,8 @@ class Trainer:
         self.update_credit = 0.0
         self.reward_mean: torch.Tensor | None = None  # (S G,)
         self._last_update = None
+        self._elapsed = (0.0, 0.0)  # wall and CPU seconds of the earlier train() calls
+        self._clock: tuple[float, float] | None = None  # the running call's start
 
     @staticmethod
     def _seed_config(config: TrainConfig, seed: int, several: bool) -> TrainConfig:
@@ -447,7 +449,7 @@ class Trainer:
         bar = self._bar() if progress else None
         results = [SeedResult(run.config.seed) for run in self.runs]
         start_frames, start = self.frames, time.perf_counter()
-        cpu_start = time.process_time()
+        self._clock = (start, time.process_time())
         interrupted = False
         try:
             while self.episodes_done < c.episodes and not stop["requested"]:
@@ -464,7 +466,7 @@ class Trainer:
                 checkpointing = last or _crossed(before, self.episodes_done, c.checkpoint_every)
                 for i, (run, st, res) in enumerate(zip(self.runs, stats, results, strict=True)):
                     run.recent_aoi.extend(st["per_episode_aoi"].tolist())
-                    row = self._row(st, wall, time.process_time() - cpu_start, fps)
+                    row = self._row(st, *self.elapsed(), fps)
                     if evaluating:
                         score = self._evaluate_into(row, i)
                         if last:
@@ -486,6 +488,7 @@ class Trainer:
             interrupted = True
             self._save_all(exact=False)
         finally:
+            self._elapsed, self._clock = self.elapsed(), None
             restore()
             if bar is not None:
                 bar.close()
@@ -518,9 +521,17 @@ class Trainer:
             if run.out_dir is not None:
                 self.save_seed(i, exact=exact)
 
+    def elapsed(self) -> tuple[float, float]:
+        """Seconds of training so far, wall clock and process CPU time (every thread), over
+        every :meth:`train` call of the run, across resumes (kept in the checkpoints)."""
+        wall, cpu = self._elapsed
+        if self._clock is not None:
+            wall += time.perf_counter() - self._clock[0]
+            cpu += time.process_time() - self._clock[1]
+        return wall, cpu
+
     def _row(self, stats: dict, wall: float, cpu: float, fps: float) -> dict:
-        """One ``metrics.csv`` row; ``wall`` and ``cpu`` (process CPU time, every thread) are
-        seconds since this call of :meth:`train` started."""
+        """One ``metrics.csv`` row; ``wall`` and ``cpu``: :meth:`elapsed`."""
         row = dict.fromkeys(METRIC_FIELDS, "")
         row.update(
             episodes=self.episodes_done,
@@ -653,6 +664,8 @@ class Trainer:
             },
             "progress": {
                 "episodes_done": self.episodes_done,
+                "wall_s": self.elapsed()[0],
+                "cpu_s": self.elapsed()[1],
                 "frames": self.frames,
                 "update_credit": self.update_credit,
                 "reward_mean": None
@@ -770,6 +783,7 @@ class Trainer:
         run.init_generator.set_state(ckpt["rng"]["torch_init"])
         p = ckpt["progress"]
         self.episodes_done = int(p["episodes_done"])
+        self._elapsed = (float(p.get("wall_s", 0.0)), float(p.get("cpu_s", 0.0)))
         self.frames = int(p["frames"])
         self.update_credit = float(p["update_credit"])
         if p["reward_mean"] is not None:

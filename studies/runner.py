@@ -34,11 +34,13 @@ Executors
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib
 import json
 import math
 import os
 import platform
+import shutil
 import socket
 import subprocess
 import sys
@@ -62,6 +64,8 @@ __all__ = [
     "CellSkipped",
     "run_cell",
     "run_job",
+    "job_workspace",
+    "WORK_FOLDER",
     "group_jobs",
     "job_key",
     "failed_record",
@@ -89,6 +93,10 @@ _DONE = ("ok", "skipped")
 
 class CellSkipped(Exception):
     """Raised by a task that does not apply to its setting (recorded as ``status="skipped"``)."""
+
+
+#: Subfolder of a study's output where running jobs keep their checkpoints.
+WORK_FOLDER = "work"
 
 
 # ---------------------------------------------------------------------- one cell
@@ -196,21 +204,34 @@ def group_jobs(cells: Iterable[Cell]) -> list[list[Cell]]:
     return jobs
 
 
-def run_job(cells: Sequence[Cell]) -> list[dict[str, Any]]:
+def job_workspace(work_dir: str | Path, cells: Sequence[Cell]) -> Path:
+    """The folder where a job of a :data:`studies.tasks.BATCHED` task keeps its checkpoints
+    while it runs (``WORK/<digest of the cells' keys>``), so that a job stopped part-way (a
+    killed study, the end of a session) resumes there instead of starting over."""
+    digest = hashlib.sha256("\n".join(cell.digest for cell in cells).encode()).hexdigest()
+    return Path(work_dir) / digest[:20]
+
+
+def run_job(cells: Sequence[Cell], work_dir: str | Path | None = None) -> list[dict[str, Any]]:
     """Run one job (:func:`group_jobs`) and return its cells' records, in order.
 
     A job of one cell is :func:`run_cell`. A larger one calls its task's batch function once
     for all cells; each record's ``wall_s`` is its share of the job's time (``job_wall_s``
     the whole, ``job_cells`` how many shared it). A task error fails every cell of the job.
+    With ``work_dir``, the batch function keeps its checkpoints in :func:`job_workspace` and
+    resumes from them; the folder is removed once the job's records are made.
     """
-    if len(cells) == 1:
+    if len(cells) == 1 and (work_dir is None or job_key(cells[0]) is None):
         return [run_cell(cells[0])]
     from .tasks import BATCHED
 
     records = [_base_record(cell) for cell in cells]
     t0 = time.perf_counter()
+    workspace = None if work_dir is None else job_workspace(work_dir, cells)
     try:
-        results = BATCHED[cells[0].task][1]([cell.params for cell in cells])
+        batch = BATCHED[cells[0].task][1]
+        params = [cell.params for cell in cells]
+        results = batch(params) if workspace is None else batch(params, workspace=workspace)
         outcome = []
         for cell, result in zip(cells, results, strict=True):
             result = jsonable(result)
@@ -227,6 +248,8 @@ def run_job(cells: Sequence[Cell]) -> list[dict[str, Any]]:
     except Exception as exc:
         outcome = [("failed", None, _error_text(exc), traceback.format_exc())] * len(cells)
     wall = time.perf_counter() - t0
+    if workspace is not None:
+        shutil.rmtree(workspace, ignore_errors=True)
     for record, (status, result, error, tb) in zip(records, outcome, strict=True):
         record.update(
             status=status,
@@ -285,6 +308,7 @@ class _Worker:
         msg = {
             "cells": [dataclasses.asdict(cell) for cell in job],
             "paths": [str(p) for p in self.paths],
+            "work": str(Path(cell_dir).parent / WORK_FOLDER),
         }
         self.proc.stdin.write(json.dumps(msg) + "\n")
         self.proc.stdin.flush()
@@ -477,10 +501,11 @@ class RayExecutor:
                 kwargs["runtime_env"] = {"env_vars": env}
             ray.init(**kwargs)
         remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        work = str(Path(cell_dir).parent / WORK_FOLDER)  # on the node that runs the job
         t0 = time.perf_counter()
         pending: dict = {}
         try:
-            pending = {remote.remote(job): job for job in group_jobs(cells)}
+            pending = {remote.remote(job, work): job for job in group_jobs(cells)}
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:

@@ -29,6 +29,7 @@ task                   what it returns (besides ``instance_digest`` and ``n_clus
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -161,19 +162,24 @@ def learner_task(params: dict) -> dict:
     return learner_seeds_task([params])[0]
 
 
-def learner_seeds_task(params_list: list[dict]) -> list[dict]:
+def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = None) -> list[dict]:
     """:func:`learner_task` for cells that differ only in ``seed``, trained as one batch.
 
     The seeds are trained together in one process, as one stack of networks
     (:class:`rl.trainer.Trainer` with ``seeds``); each seed's networks equal those of the
     seed trained alone, so each result equals its cell's :func:`learner_task` result, but
     for the timings: ``train_wall_s`` is the batch's wall time (``train_cpu_s`` its process CPU
-    time), ``frames_per_s`` each seed's share of the batch's rate, and ``seeds_together`` says how many seeds shared them.
+    time), ``frames_per_s`` each seed's share of the batch's rate, and ``seeds_together`` says
+    how many seeds shared them.
+
+    With ``workspace`` (a folder of this job's own), the run keeps its checkpoints there (every
+    ``eval_every`` episodes, else every tenth of the budget) and continues from them when the
+    folder already holds one: a job stopped part-way resumes, and its result equals that of
+    an uninterrupted job (the trainer resumes exactly), timings counted over both parts.
     """
     import torch
 
     from rl.config import DQNConfig, TrainConfig
-    from rl.trainer import Trainer
 
     first = params_list[0]
     inst = build_instance(first["instance"])
@@ -182,31 +188,16 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
     config = TrainConfig(scheme=first["method"], seed=seeds[0], **train)
     dqn = DQNConfig(**first.get("dqn", {}))
     torch.set_num_threads(config.threads)
-    trainer = Trainer(inst, config, dqn, seeds=seeds if len(seeds) > 1 else None)
-    t0, cpu0 = time.perf_counter(), time.process_time()
+    trainer = _job_trainer(inst, config, dqn, seeds, workspace)
     # Greedy evaluations only where the cell asks for them (train.eval_every > 0).
     result = trainer.train(progress=False, evaluate=config.eval_every > 0)
-    train_wall, train_cpu = time.perf_counter() - t0, time.process_time() - cpu0
     if result.interrupted:
         raise KeyboardInterrupt
+    train_wall, train_cpu = trainer.elapsed()
     out = []
     for index, (params, run) in enumerate(zip(params_list, result.runs, strict=True)):
-        rows = run.rows
-        step = max(1, len(rows) // 200)
-        curve = {
-            "episodes": [r["episodes"] for r in rows[::step]],
-            "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
-            "train_objective": [r["train_objective"] for r in rows[::step]],
-        }
-        evals = [r for r in rows if r["eval_objective"] != ""]
-        if evals:  # the greedy evaluations made during training, with their wall times
-            curve.update(
-                eval_episodes=[r["episodes"] for r in evals],
-                eval_objective=[r["eval_objective"] for r in evals],
-                eval_average_aoi=[r["eval_average_aoi"] for r in evals],
-                eval_wall_s=[r["wall_s"] for r in evals],
-                eval_cpu_s=[r["cpu_s"] for r in evals],
-            )
+        folder = trainer.runs[index].out_dir
+        rows = run.rows if folder is None else _metric_rows(folder / "metrics.csv")
         out.append(
             {
                 **_about(inst),
@@ -216,10 +207,56 @@ def learner_seeds_task(params_list: list[dict]) -> list[dict]:
                 "train_cpu_s": train_cpu,
                 "frames_per_s": result.frames_per_s / len(seeds),
                 "seeds_together": len(seeds),
-                "curve": curve,
+                "curve": _curve(rows),
             }
         )
     return out
+
+
+def _job_trainer(inst, config, dqn, seeds: list[int], workspace):
+    """A fresh trainer, or (``workspace`` holding checkpoints of every seed) the resumed one."""
+    from rl.trainer import Trainer, seed_folder
+
+    several = len(seeds) > 1
+    if workspace is None:
+        return Trainer(inst, config, dqn, seeds=seeds if several else None)
+    workspace = Path(workspace)
+    folders = [seed_folder(workspace, s) for s in seeds] if several else [workspace]
+    if all(any(f.glob("checkpoint*.pt")) for f in folders):
+        return Trainer.resume(workspace)
+    every = config.eval_every or max(1, config.episodes // 10)
+    config = config.replace(out_dir=str(workspace), checkpoint_every=every)
+    return Trainer(inst, config, dqn, seeds=seeds if several else None)
+
+
+def _metric_rows(path: Path) -> list[dict]:
+    """The rows of a run's ``metrics.csv``, numbers as numbers (empty cells stay "")."""
+    import csv
+
+    with path.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [{k: (float(v) if v not in ("", None) else "") for k, v in r.items()} for r in rows]
+
+
+def _curve(rows: list[dict]) -> dict:
+    """The training curve of a seed's metric rows: at most 200 points of the training
+    averages, and every greedy evaluation with its wall and CPU time into the run."""
+    step = max(1, len(rows) // 200)
+    curve = {
+        "episodes": [int(r["episodes"]) for r in rows[::step]],
+        "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
+        "train_objective": [r["train_objective"] for r in rows[::step]],
+    }
+    evals = [r for r in rows if r["eval_objective"] != ""]
+    if evals:
+        curve.update(
+            eval_episodes=[int(r["episodes"]) for r in evals],
+            eval_objective=[r["eval_objective"] for r in evals],
+            eval_average_aoi=[r["eval_average_aoi"] for r in evals],
+            eval_wall_s=[r["wall_s"] for r in evals],
+            eval_cpu_s=[r["cpu_s"] for r in evals],
+        )
+    return curve
 
 
 # ---------------------------------------------------------------------- references

@@ -5,9 +5,10 @@ sends one JSON line per job (one cell, or the cells that run together, see
 :func:`studies.runner.group_jobs`)::
 
     {"cells": [{"study": ..., "key": ..., "task": ..., "config": ...}, ...],
-     "paths": ["OUT/cells/F.json", ...]}
+     "paths": ["OUT/cells/F.json", ...], "work": "OUT/work"}
 
-The worker runs the job (:func:`studies.runner.run_job`), writes each record to its path
+The worker runs the job (:func:`studies.runner.run_job`; a job of seeds trained together keeps
+its checkpoints under ``work`` while it runs and resumes from them), writes each record to its path
 atomically *itself*, so that a finished job survives the death of the driver, and answers
 one JSON line ``{"keys": [KEY, ...]}`` (with ``"interrupted": true`` when the job was
 stopped by Ctrl-C, after which it exits with status 130 and writes no record). End of input
@@ -73,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         job = [Cell(**cell) for cell in msg["cells"]]
         keys = [cell.key for cell in job]
         try:
-            records = run_job(job)
+            records = run_job(job, msg.get("work"))
         except KeyboardInterrupt:
             answers.write(json.dumps({"keys": keys, "interrupted": True}) + "\n")
             return INTERRUPTED_STATUS

@@ -4,9 +4,19 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
+from rl.trainer import Trainer
 from studies.cells import Cell
-from studies.runner import LocalExecutor, group_jobs, run_cell, run_cells, run_job
-from studies.tasks import instance_spec
+from studies.runner import (
+    LocalExecutor,
+    group_jobs,
+    job_workspace,
+    run_cell,
+    run_cells,
+    run_job,
+)
+from studies.tasks import instance_spec, learner_seeds_task
 
 TRAIN = {"episodes": 16, "envs": 4}
 DQN = {"hidden": [16, 16], "learning_starts": 40, "batch_size": 16, "updates_per_frame": 0.25}
@@ -72,3 +82,28 @@ def test_jobs_run_through_the_workers_and_resume_per_cell(tmp_path):
         json.loads(lost.read_text())["result"]["objective"]
         == json.loads(before)["result"]["objective"]
     )
+
+
+def test_a_job_stopped_part_way_resumes_from_its_workspace(tmp_path, monkeypatch):
+    cells = [_learner(0), _learner(1)]
+    params = [cell.params for cell in cells]
+    whole = learner_seeds_task(params)
+    workspace = job_workspace(tmp_path / "work", cells)
+    original = Trainer.train
+    monkeypatch.setattr(
+        Trainer, "train", lambda self, **kw: original(self, **{**kw, "stop_after": 8})
+    )
+    with pytest.raises(KeyboardInterrupt):  # stopped after 8 of 16 episodes
+        learner_seeds_task(params, workspace=workspace)
+    assert (workspace / "seed-0" / "checkpoint.pt").exists()
+    monkeypatch.setattr(Trainer, "train", original)
+    resumed = learner_seeds_task(params, workspace=workspace)
+    for a, b in zip(whole, resumed, strict=True):
+        for field in ("objective", "average_aoi", "power_term", "train_episodes"):
+            assert a[field] == b[field], field
+        assert a["curve"]["episodes"] == b["curve"]["episodes"] == [4, 8, 12, 16]
+        assert a["curve"]["train_objective"] == pytest.approx(b["curve"]["train_objective"])
+    # Through run_job, the workspace is gone once the records are made.
+    records = run_job(cells, tmp_path / "work")
+    assert [r["status"] for r in records] == ["ok", "ok"] and not workspace.exists()
+    assert records[0]["result"]["objective"] == whole[0]["objective"]
