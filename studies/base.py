@@ -92,6 +92,18 @@ QUICK_DQN: dict[str, Any] = {
 }
 
 
+def full_dqn_settings(changes: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Every :class:`rl.config.DQNConfig` field, the defaults with ``changes`` applied.
+
+    Learner cells carry the whole setting, not only what differs from the defaults, so that
+    a cell's key says what it trained with: when a default changes, the cells it changes get
+    new keys and run again instead of passing an old record off as new.
+    """
+    from rl.config import DQNConfig
+
+    return DQNConfig.from_dict(dict(changes or {})).to_dict()
+
+
 @dataclass(frozen=True)
 class Budget:
     """Base of the study budgets. Subclasses are frozen dataclasses whose defaults are the
@@ -128,10 +140,10 @@ class Budget:
         Needs the fields ``episodes``, ``envs`` and ``dqn`` (a dict of
         :class:`rl.config.DQNConfig` fields; empty means the documented defaults).
         """
-        params: dict[str, Any] = {"train": {"episodes": self.episodes, "envs": self.envs}}
-        if self.dqn:
-            params["dqn"] = dict(self.dqn)
-        return params
+        return {
+            "train": {"episodes": self.episodes, "envs": self.envs},
+            "dqn": full_dqn_settings(self.dqn),
+        }
 
     def validate(self) -> None:
         """Raise :class:`AoiOptError` naming a bad field (subclasses extend this).

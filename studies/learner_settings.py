@@ -2,7 +2,7 @@
 
 For each candidate setting (:data:`CANDIDATES`: today's defaults, more gradient steps per
 frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter exploration
-schedule), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the paper scenario
+schedule, 3-step returns), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the paper scenario
 (instance seed 0), the training seeds of one setting are one job, trained together as one
 stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy evaluations every
 ``eval_every`` episodes. The report gives:
@@ -32,7 +32,7 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.policy import mean_ci
 
-from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .base import Budget, Study, StudyReport, full_dqn_settings, pyplot, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods
 from .outputs import fmt, mark_quick, markdown_table, save_figure
@@ -49,6 +49,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "1/16 double huber": {"updates_per_frame": 1 / 16, "double": True, "loss": "huber"},
     "batch 512 double": {"batch_size": 512, "double": True},
     "1/16 double eps 0.25": {"updates_per_frame": 1 / 16, "double": True, "eps_decay": 0.25},
+    "1/16 double 3-step": {"updates_per_frame": 1 / 16, "double": True, "n_step": 3},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
@@ -133,7 +134,7 @@ class LearnerSettings(Study):
                                     "eval_every": b.eval_every,
                                     "eval_episodes": b.eval_episodes,
                                 },
-                                dqn=CANDIDATES[cand],
+                                dqn=full_dqn_settings(CANDIDATES[cand]),
                                 episodes=b.eval_episodes,
                                 tags={"candidate": cand, "uavs": u},
                             )
