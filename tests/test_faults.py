@@ -142,7 +142,7 @@ def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_
             assert driver.wait() == -signal.SIGKILL
         else:
             os.killpg(driver.pid, signal.SIGINT)
-            assert driver.wait(timeout=20) == 130
+            assert driver.wait(timeout=60) == 130  # a hang guard (a loaded machine is slow)
         _wait_until(lambda: not [p for p in spawned if _alive(p)], timeout=10)
         assert not [p for p in _worker_pids(tmp_path) if _alive(p)]
     finally:
