@@ -6,9 +6,9 @@ policy interface (:mod:`aoi_opt.policy`) and the gymnasium / PettingZoo environm
 (:mod:`aoi_opt.envs`).
 """
 
-from . import envs  # noqa: F401  (importing it registers aoi_opt/UAVSwarm-v1 with gymnasium)
 from .errors import AoiOptError, IllegalPlanError, InstanceFileError, ScenarioError
 from .geometry import HOVER, MOVE_NAMES, Grid
+from .gym_registration import register_when_imported
 from .instance import Instance, make_instance
 from .plan import Plan, PlanScore, evaluate_plan
 from .policy import BasePolicy, PlanPolicy, Policy, PolicyScore, check_policy, evaluate_policy
@@ -16,6 +16,20 @@ from .scenario import PRESETS, Scenario
 from .simulator import StepResult, SwarmSimulator, SwarmState
 
 __version__ = "0.1.0"
+
+# aoi_opt/UAVSwarm-v1 joins gymnasium's registry once gymnasium is imported; the environments
+# themselves (and PettingZoo) load on first use, so ``import aoi_opt`` stays light.
+register_when_imported()
+
+
+def __getattr__(name: str):
+    """``aoi_opt.envs`` on first access (it imports gymnasium and PettingZoo)."""
+    if name == "envs":
+        import importlib
+
+        return importlib.import_module(".envs", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "AoiOptError",

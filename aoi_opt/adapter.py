@@ -5,10 +5,9 @@ A model trained by an RL library on ``aoi_opt/UAVSwarm-v1`` (joint view) or on
 :class:`ObservationPolicy` rebuilds, from each batched simulator state, exactly the
 observations the environment gave the model (:mod:`aoi_opt.envs.views`), calls the model
 once per frame on the whole batch, and decodes its actions into moves and clusters, so
-:func:`~aoi_opt.policy.evaluate_policy`, :func:`~aoi_opt.registry.register_policy` (and with
-it the CLI and the studies) score it beside the built-in policies. :func:`sb3_policy` does
-this for a Stable-Baselines3 / sb3-contrib model (MaskablePPO gets the masks) without
-importing either library.
+:func:`~aoi_opt.policy.evaluate_policy` scores it beside the built-in policies.
+:func:`sb3_policy` does this for a Stable-Baselines3 / sb3-contrib model (MaskablePPO gets
+the masks) without importing either library.
 
 Illegal moves the model asks for are played as hover, as in the environments, and counted
 in ``PolicyScore.illegal_moves``. A model that samples (``deterministic=False``) draws from

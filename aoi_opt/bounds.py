@@ -106,7 +106,6 @@ import time
 import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
-from scipy.sparse.csgraph import shortest_path
 
 from .errors import AoiOptError
 from .instance import Instance
@@ -118,19 +117,6 @@ _METHODS = ("lp", "subgradient")
 
 
 # ---------------------------------------------------------------------- data
-def _reach_steps(instance: Instance) -> np.ndarray:
-    """Fewest moves from any UAV's start to each cell, shape (n_cells,); inf if unreachable."""
-    grid = instance.grid
-    n = grid.n_cells
-    src = np.repeat(np.arange(n), 5)
-    dst = grid.next_cell.ravel()
-    keep = grid.legal.ravel() & (src != dst)
-    adj = sparse.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(n, n))
-    starts = np.unique(instance.start_flat)
-    dist = shortest_path(adj, unweighted=True, indices=starts)
-    return np.atleast_2d(dist).min(axis=0)
-
-
 def power_floors(instance: Instance) -> np.ndarray:
     """Least power term of one service of each cluster at each frame, shape (T, C).
 
@@ -138,7 +124,7 @@ def power_floors(instance: Instance) -> np.ndarray:
     allowed cells c within t moves of some UAV's start (objective unit).
     """
     s = instance.scenario
-    steps = _reach_steps(instance)
+    steps = instance.grid.steps_from(instance.start_flat)
     coef = s.zeta / s.devices
     power = instance.service_power
     finite = steps[np.isfinite(steps)].astype(np.int64)

@@ -635,7 +635,9 @@ def _selected_command(argv: Sequence[str]) -> str | None:
     return None
 
 
-def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+def build_parser(
+    selected: str | None = None, extra_commands: Sequence[Command] = ()
+) -> argparse.ArgumentParser:
     """The full ``aoi-opt`` parser.
 
     Parameters
@@ -643,6 +645,9 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     selected : str or None
         The command about to run: plugin commands other than this one are listed by name
         without being imported. None imports them all (for the help listing).
+    extra_commands : sequence of Command
+        Commands to offer besides the built-in and installed ones (a source checkout's
+        ``python -m studies``); an installed entry point of the same name wins.
     """
     parser = _Parser(
         prog=PROG,
@@ -667,6 +672,8 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
             commands.append(_load_plugin(ep))
         except Exception as exc:  # a broken plugin must not break the other commands
             commands.append(_broken(ep.name, ep.value, exc))
+    known = {c.name for c in commands} | {ep.name for ep in unloaded}
+    commands += [c for c in extra_commands if c.name not in known]
     for cmd in commands:
         p = sub.add_parser(
             cmd.name,
@@ -690,14 +697,15 @@ def _fail(message: str) -> None:
     print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, extra_commands: Sequence[Command] = ()) -> int:
     """Run ``aoi-opt`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status.
 
+    ``extra_commands`` are offered besides the installed ones (see :func:`build_parser`).
     0 on success, 2 on bad input (one line on stderr, no traceback), 130 on Ctrl-C.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        parser = build_parser(_selected_command(argv))
+        parser = build_parser(_selected_command(argv), extra_commands)
         args, extra = parser.parse_known_args(argv)
         if extra and not getattr(
             args, "_any_arguments", False

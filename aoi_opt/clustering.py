@@ -10,7 +10,6 @@ is that of a ``D x D`` assignment, ``O(D^3)``; D = 300 takes milliseconds.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 __all__ = ["balanced_clusters"]
 
@@ -34,6 +33,8 @@ def balanced_clusters(
     labels : ndarray of int64, shape (D,)
         Cluster of each point, clusters numbered by the x then y of their centroids.
     """
+    from scipy.optimize import linear_sum_assignment  # scipy.optimize: imported when used
+
     points = np.asarray(points, dtype=float)
     n = len(points)
     if not 1 <= n_clusters <= n:

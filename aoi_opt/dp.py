@@ -30,8 +30,8 @@ import time
 
 import numpy as np
 
+from . import actions as codec
 from .errors import AoiOptError
-from .geometry import N_MOVES
 from .instance import Instance
 from .plan import Plan, evaluate_plan
 from .references import OPTIMAL, ReferenceResult, relative_gap
@@ -45,9 +45,8 @@ MAX_TRANSITIONS = 4_000_000
 
 def _joint_actions(n_uavs: int, n_clusters: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every joint action: moves (nA, U), clusters (nA, U) and per-UAV action codes (nA, U)."""
-    per_uav = N_MOVES * n_clusters
-    codes = np.indices((per_uav,) * n_uavs).reshape(n_uavs, -1).T  # (nA, U)
-    return codes // n_clusters, codes % n_clusters, codes
+    codes = np.indices((codec.n_actions(n_clusters),) * n_uavs).reshape(n_uavs, -1).T  # (nA, U)
+    return (*codec.decode(codes, n_clusters), codes)
 
 
 def _keys(cells: np.ndarray, ages: np.ndarray, n_cells: int, a_max: int) -> np.ndarray:
@@ -90,11 +89,11 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
     s = instance.scenario
     U, C, T, A = s.uavs, s.n_clusters, s.horizon, s.a_max
     grid = instance.grid
-    n_actions = (N_MOVES * C) ** U
+    n_actions = codec.n_actions(C, U)
     if n_actions > max_transitions:
         raise AoiOptError(
             f"instance too large for exact DP: (5 C)^U = {n_actions} joint actions per state"
-            f" (budget {max_transitions} transitions); use --method milp"
+            f" (budget {max_transitions} transitions); solve it with the MILP (aoi_opt.milp)"
         )
     sim = SwarmSimulator(instance)
     moves_j, clusters_j, codes_j = _joint_actions(U, C)
@@ -111,7 +110,7 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
         if used > max_transitions:
             raise AoiOptError(
                 f"instance too large for exact DP: over {max_transitions} transitions by"
-                f" frame {t} ({n} states x {n_actions} joint actions); use --method milp"
+                f" frame {t} ({n} states x {n_actions} joint actions); solve it with the MILP (aoi_opt.milp)"
             )
         # legal joint actions, one order only among UAVs that share a cell
         valid = np.ones((n, n_actions), dtype=bool)

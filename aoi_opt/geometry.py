@@ -97,19 +97,29 @@ class Grid:
         """The cell holding the BS at ``(0, 0)``: the centre cell, ``floor((n - 1) / 2)`` if even."""
         return (self.grid_x - 1) // 2, (self.grid_y - 1) // 2
 
+    def steps_from(self, cells) -> np.ndarray:
+        """Fewest moves from the nearest of ``cells`` to every cell, shape (n_cells,).
+
+        The one shortest-path computation on the grid: a breadth-first search through legal
+        moves (so never into a no-fly cell), one vectorised layer per move. ``cells`` are flat
+        indices; a cell no path reaches gets ``inf``. The graph planner keeps networkx for its
+        paths, where whole paths rather than their lengths are wanted.
+        """
+        steps = np.full(self.n_cells, np.inf)
+        frontier = np.unique(np.asarray(cells, dtype=np.int64))
+        steps[frontier] = 0.0
+        depth = 0
+        while frontier.size:
+            depth += 1
+            reached = self.next_cell[frontier][self.legal[frontier]]
+            frontier = np.unique(reached[np.isinf(steps[reached])])
+            steps[frontier] = depth
+        return steps
+
     def is_connected(self) -> bool:
         """Whether every allowed cell can reach every other one through allowed cells."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
         free = np.flatnonzero(self.allowed)
         if free.size == 0:
             return False
-        # Vectorised over every legal move (a million cells take a fraction of a second).
-        # Only moves out of allowed cells: a no-fly cell must not join two free regions.
-        moves = self.legal & self.allowed[:, None]
-        src = np.repeat(np.arange(self.n_cells), moves.shape[1])[moves.ravel()]
-        dst = self.next_cell[moves]
-        edges = coo_matrix((np.ones(src.size, dtype=np.int8), (src, dst)), (self.n_cells,) * 2)
-        _, label = connected_components(edges, directed=False)
-        return bool(np.all(label[free] == label[free[0]]))
+        # Moves are symmetric and never enter a no-fly cell: one search from any free cell.
+        return bool(np.isfinite(self.steps_from(free[:1])[free]).all())

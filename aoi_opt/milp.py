@@ -47,9 +47,10 @@ Examples
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 import warnings
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -262,23 +263,6 @@ def _check_end(instance: Instance, end_cells, terminal_cost):
     return np.bincount(cells, minlength=grid.n_cells).astype(float)
 
 
-def _reach_times(grid, start_cells) -> np.ndarray:
-    """Fewest frames to reach each cell from the nearest start cell (large if never)."""
-    far = np.iinfo(np.int64).max // 4
-    dist = np.full(grid.n_cells, far, dtype=np.int64)
-    queue = deque()
-    for c in np.unique(start_cells):
-        dist[c] = 0
-        queue.append(int(c))
-    while queue:
-        c = queue.popleft()
-        for nxt in grid.next_cell[c][grid.legal[c]]:
-            if dist[nxt] == far:
-                dist[nxt] = dist[c] + 1
-                queue.append(int(nxt))
-    return dist
-
-
 def estimate_size(instance: Instance, horizon: int | None = None) -> int:
     """Upper estimate of the number of model variables of ``instance`` (before pruning)."""
     s = instance.scenario
@@ -348,7 +332,7 @@ def build_model(
 
     # ---- data: legal edges, the frame each cell becomes reachable, reachable ages
     fs = free_start
-    reach = _reach_times(grid, cells0 if fs is None else np.flatnonzero(fs.cells))
+    reach = grid.steps_from(cells0 if fs is None else np.flatnonzero(fs.cells))
     src_all, mv_all = np.nonzero(grid.legal & grid.allowed[:, None])
     # age_ok[t, k, a]: age a possible at frame t (after its update), t = 0..T
     tt = np.arange(T + 1)[:, None, None]
@@ -699,7 +683,7 @@ def _refuse(instance: Instance, limit: int, what: str, horizon: int | None = Non
     if size > limit:
         raise AoiOptError(
             f"instance too large for the exact {what}: about {size} variables (limit {limit});"
-            " use --method mpc (receding-horizon planner) or a lower bound (--method bound),"
+            " plan it with a receding-horizon planner (mpc) or bound it (aoi_opt.bounds),"
             " or raise max_variables"
         )
 
@@ -707,10 +691,7 @@ def _refuse(instance: Instance, limit: int, what: str, horizon: int | None = Non
 def _highs(model: MilpModel, options: dict, verbose: bool):
     import highspy
 
-    # highspy.Highs (the public subclass) prints a banner on C stdout when it is built,
-    # before output_flag can be set; its base class does not, and has the same methods.
-    core = getattr(getattr(highspy, "_core", None), "_Highs", None)
-    h = core() if core is not None and not verbose else highspy.Highs()
+    h = highspy.Highs() if verbose else _silent_highs()
     h.setOptionValue("output_flag", bool(verbose))
     for name, value in options.items():
         if h.setOptionValue(name, value) == highspy.HighsStatus.kError:
@@ -746,8 +727,30 @@ def _reset_threads() -> None:
     """
     import highspy
 
-    cls = getattr(getattr(highspy, "_core", None), "_Highs", highspy.Highs)
-    cls.resetGlobalScheduler(True)
+    highspy.Highs.resetGlobalScheduler(True)
+
+
+def _silent_highs():
+    """A ``highspy.Highs`` built with the C-level stdout pointed at /dev/null.
+
+    Its constructor prints a banner on the process's file descriptor 1 before ``output_flag``
+    can be set; that line would corrupt a caller's ``--json`` output.
+    """
+    import highspy
+
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no descriptor 1 at all: nothing to protect
+        return highspy.Highs()
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        return highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
 
 
 def _finish(

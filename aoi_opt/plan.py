@@ -166,7 +166,7 @@ def evaluate_plan(instance: Instance, plan: Plan, check_digest: bool = True) -> 
         moves, clusters = plan.moves[t], plan.clusters[t]
         for u in range(s.uavs):
             if not 0 <= moves[u] < N_MOVES:
-                raise IllegalPlanError(t, u, f"move index {moves[u]} not in [0, 5)")
+                raise IllegalPlanError(t, u, f"move index {moves[u]} not in [0, {N_MOVES})")
             if not 0 <= clusters[u] < s.n_clusters:
                 raise IllegalPlanError(t, u, f"cluster {clusters[u]} not in [0, {s.n_clusters})")
         out = sim.step(state, moves[None], clusters[None])

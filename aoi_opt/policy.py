@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from scipy import stats
 
+from .geometry import N_MOVES
 from .instance import Instance
 from .plan import Plan
 from .resources import require_memory
@@ -95,6 +95,8 @@ class PlanPolicy(BasePolicy):
 
 def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float]:
     """Mean and half-width of the Student-t confidence interval of the mean (nan for n < 2)."""
+    from scipy import stats  # scipy.stats: imported when used
+
     x = np.asarray(x, dtype=float)
     if x.size < 2:
         return float(x.mean()) if x.size else math.nan, math.nan
@@ -293,7 +295,10 @@ def check_policy(policy: Policy, instance: Instance, batch: int = 3, seed: int =
             assert np.array_equal(state.cells, before[0]) and np.array_equal(
                 state.ages, before[1]
             ), "act() must not modify the state"
-            for name, arr, hi in (("moves", moves, 5), ("clusters", clusters, sim.n_clusters)):
+            for name, arr, hi in (
+                ("moves", moves, N_MOVES),
+                ("clusters", clusters, sim.n_clusters),
+            ):
                 assert arr.shape == (batch, sim.n_uavs), f"{name} shape {arr.shape}"
                 assert np.issubdtype(arr.dtype, np.integer), f"{name} dtype {arr.dtype}"
                 assert arr.min() >= 0 and arr.max() < hi, f"{name} out of [0, {hi}) at frame {t}"

@@ -97,10 +97,6 @@ class ReferenceResult:
         if (self.plan is None) != (self.objective is None):
             raise ValueError("a result has an objective exactly when it has a plan")
 
-    @property
-    def has_plan(self) -> bool:
-        return self.plan is not None
-
     def to_dict(self) -> dict:
         """JSON-ready summary; the plan is included as its file body (or None)."""
         return {

@@ -7,25 +7,15 @@ A factory takes the instance and keyword options and returns a :class:`~aoi_opt.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from importlib.metadata import entry_points
 
 from .errors import AoiOptError
 
-__all__ = ["policy_names", "make_policy", "register_policy"]
-
-_EXTRA: dict[str, Callable] = {}
-
-
-def register_policy(name: str, factory: Callable) -> None:
-    """Register a policy factory under ``name`` at run time (besides the entry points)."""
-    _EXTRA[name] = factory
+__all__ = ["policy_names", "make_policy"]
 
 
 def _entries() -> dict[str, object]:
-    found = {ep.name: ep for ep in entry_points(group="aoi_opt.policies")}
-    found.update(_EXTRA)
-    return found
+    return {ep.name: ep for ep in entry_points(group="aoi_opt.policies")}
 
 
 def policy_names() -> list[str]:
@@ -38,9 +28,7 @@ def make_policy(name: str, instance, **options):
     entries = _entries()
     if name not in entries:
         raise AoiOptError(f"unknown policy {name!r}; allowed: {', '.join(sorted(entries))}")
-    factory = entries[name]
-    if hasattr(factory, "load"):
-        factory = factory.load()
+    factory = entries[name].load()
     try:
         return factory(instance, **options)
     except (TypeError, ValueError, OverflowError) as exc:

@@ -163,9 +163,8 @@ def window_bound(
     mu = np.asarray(multipliers, dtype=float)
     lag = trajectory_lagrangian(instance, mu)
     age_value, cell_value = lagrangian_potentials(instance, mu)
-    from .bounds import _reach_steps
 
-    reach = _reach_steps(instance)
+    reach = instance.grid.steps_from(instance.start_flat)
     cuts = window_cuts(s.horizon, int(window))
     m = len(cuts) - 1
     total, rows = 0.0, []

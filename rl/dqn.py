@@ -26,6 +26,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from aoi_opt import actions as codec
+from aoi_opt.geometry import N_MOVES
+
 from .config import DQNConfig
 from .networks import StackedMLP
 from .replay import Batch
@@ -44,7 +47,7 @@ __all__ = [
 
 def legal_action_mask(legal: torch.Tensor, n_clusters: int) -> torch.Tensor:
     """Legal joint actions ``(..., (5C)^K)`` from the legal moves ``(..., K, 5)`` of K UAVs."""
-    per_uav = legal.repeat_interleave(n_clusters, dim=-1)  # (..., K, 5C): action a -> move a // C
+    per_uav = codec.action_mask(legal, n_clusters)  # (..., K, 5C): action a -> move a // C
     k = per_uav.shape[-2]
     mask = per_uav[..., 0, :]
     for i in range(1, k):
@@ -62,9 +65,9 @@ def mask_illegal(q: torch.Tensor, legal: torch.Tensor, n_clusters: int) -> torch
     if k == 1:  # action a = move * C + cluster: the move mask broadcasts over the C clusters
         lead = q.shape[:-1]
         illegal = ~legal[..., 0, :, None]  # (..., 5, 1)
-        return q.view(*lead, 5, n_clusters).masked_fill(illegal, -torch.inf).view(q.shape)
-    per_uav = legal.repeat_interleave(n_clusters, dim=-1)  # (..., K, 5C)
-    a = 5 * n_clusters
+        return q.view(*lead, N_MOVES, n_clusters).masked_fill(illegal, -torch.inf).view(q.shape)
+    per_uav = codec.action_mask(legal, n_clusters)  # (..., K, 5C)
+    a = codec.n_actions(n_clusters)
     penalty = torch.zeros(per_uav.shape, dtype=q.dtype, device=q.device)
     penalty.masked_fill_(~per_uav, -torch.inf)
     out = q.reshape(*q.shape[:-1], *([a] * k)).clone()
@@ -84,11 +87,7 @@ def random_legal_actions(
     keys = np.where(legal, rng.random(legal.shape), -1.0)
     moves = keys.argmax(axis=-1)  # (G, B, K)
     clusters = rng.integers(0, n_clusters, size=moves.shape)
-    sub = moves * n_clusters + clusters
-    joint = np.zeros(sub.shape[:-1], dtype=np.int64)
-    for k in range(sub.shape[-1]):
-        joint = joint * (5 * n_clusters) + sub[..., k]
-    return joint
+    return codec.encode_joint(codec.encode(moves, clusters, n_clusters), n_clusters)
 
 
 def _rng_blocks(n: int, rngs) -> list[tuple[slice, np.random.Generator]]:
@@ -247,7 +246,7 @@ class DQNLearner(QNetworks):
         self.groups = groups
         self.n_clusters = n_clusters
         self.controlled = controlled
-        self.n_actions = (5 * n_clusters) ** controlled
+        self.n_actions = codec.n_actions(n_clusters, controlled)
         gens = [generator] if isinstance(generator, torch.Generator) else list(generator)
         if groups % len(gens):
             raise ValueError(f"{groups} networks do not split into {len(gens)} seeds")

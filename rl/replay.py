@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from aoi_opt.geometry import N_MOVES
+
 __all__ = ["Replay", "Batch", "replay_bytes"]
 
 
@@ -69,7 +71,7 @@ def replay_bytes(
     """Bytes a :class:`Replay` of these sizes allocates: per slot and learner a state and a
     next state (``2 R`` integers), an int64 action, a float32 reward and ``5 K`` legal flags,
     plus one done flag per slot."""
-    per_slot = groups * (2 * raw_dim * obs_itemsize + 8 + 4 + 5 * controlled) + 1
+    per_slot = groups * (2 * raw_dim * obs_itemsize + 8 + 4 + N_MOVES * controlled) + 1
     return int(capacity) * per_slot
 
 
@@ -111,7 +113,7 @@ class Replay:
         self.pairs = torch.zeros(g, 2, n, raw_dim, dtype=obs_dtype, device=dev)
         self.action = torch.zeros(g, n, dtype=torch.int64, device=dev)
         self.reward = torch.zeros(g, n, dtype=torch.float32, device=dev)
-        self.next_legal = torch.zeros(g, n, controlled, 5, dtype=torch.bool, device=dev)
+        self.next_legal = torch.zeros(g, n, controlled, N_MOVES, dtype=torch.bool, device=dev)
         self.done = torch.zeros(n, dtype=torch.bool, device=dev)
         self.pos = 0
         self.size = 0

@@ -38,6 +38,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from aoi_opt import actions as codec
+from aoi_opt.geometry import N_MOVES
 from aoi_opt.instance import Instance
 from aoi_opt.simulator import StepResult, SwarmState
 
@@ -82,9 +84,9 @@ class Scheme:
         self.reward_power_coef = s.zeta / s.cluster_size
         self.groups = self.n_uavs
         self.raw_dim = 2 + self.n_clusters
-        self.n_actions = (5 * self.n_clusters) ** self.controlled
+        self.n_actions = codec.n_actions(self.n_clusters, self.controlled)
         self.batch = 0
-        big = max(s.a_max, s.grid_x, s.grid_y, 5 * s.n_clusters)
+        big = max(s.a_max, s.grid_x, s.grid_y, codec.n_actions(s.n_clusters))
         self.obs_dtype = torch.int16 if big < 2**15 else torch.int32
         self._np_dtype = np.int16 if self.obs_dtype == torch.int16 else np.int32
         sx = 1.0 / (s.grid_x - 1) if s.grid_x > 1 else 0.0
@@ -184,8 +186,7 @@ class Scheme:
 
     def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Moves and clusters ``(S B, U)`` of actions ``(S G, B)``."""
-        a = self.from_seed(actions).T
-        return a // self.n_clusters, a % self.n_clusters
+        return codec.decode(self.from_seed(actions).T, self.n_clusters)
 
     # ------------------------------------------------------------------ rewards
     def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
@@ -245,15 +246,16 @@ class CoMARL(Scheme):
         # Row a + 1 of the table: one-hot move (5) and one-hot cluster (C) of action a;
         # row 0 (a = -1, not chosen yet): zeros.
         c = self.n_clusters
-        a = torch.arange(5 * c)
-        table = torch.zeros(5 * c + 1, 5 + c)
-        table[a + 1, a // c] = 1.0
-        table[a + 1, 5 + a % c] = 1.0
+        a = torch.arange(codec.n_actions(c))
+        move, cluster = codec.decode(a, c)
+        table = torch.zeros(codec.n_actions(c) + 1, N_MOVES + c)
+        table[a + 1, move] = 1.0
+        table[a + 1, N_MOVES + cluster] = 1.0
         self._hot_table = table
 
     @property
     def in_dim(self) -> int:
-        return 2 + self.n_clusters + self.n_uavs * (5 + self.n_clusters)
+        return 2 + self.n_clusters + self.n_uavs * (N_MOVES + self.n_clusters)
 
     def observe(self, state: SwarmState) -> torch.Tensor:
         """Raw observations ``(S G, B, R)`` before any UAV has chosen: every action slot -1."""
@@ -285,12 +287,12 @@ class CoMARL(Scheme):
         raw = self.observe(state)  # (S U, B, R)
         b = raw.shape[1]
         base = (raw[..., : 2 + c] * self._scale).view(sn, u_n, b, 2 + c)
-        width = 5 + c
+        width = N_MOVES + c
         dev = self.device
         chosen_hot = torch.zeros(sn, b, u_n * width, device=dev)
         legal_g = self.group_legal(legal)  # (S U, B, 1, 5)
         illegal = ~legal_action_mask(torch.from_numpy(legal_g).to(dev), c)
-        illegal = illegal.view(sn, u_n, b, 5 * c)
+        illegal = illegal.view(sn, u_n, b, codec.n_actions(c))
         drawn = exploration(legal_g, c, eps, rng)
         if drawn is not None:
             explore = drawn[0].reshape(sn, u_n, b)
@@ -332,13 +334,13 @@ class CRL(Scheme):
     ):
         super().__init__(instance, seeds)
         u, c = self.n_uavs, self.n_clusters
-        joint = (5 * c) ** u
+        joint = codec.n_actions(c, u)
         if joint > max_joint_actions:
             weights = joint * hidden_last
             mib = 4 * weights * 4 / 2**20  # float32, online + target + two Adam moments
             raise ActionSpaceTooLarge(
                 "max_joint_actions",
-                f"C-RL's joint action space (5C)^U = {5 * c}^{u} = {joint:,} actions exceeds the "
+                f"C-RL's joint action space (5C)^U = {codec.n_actions(c)}^{u} = {joint:,} actions exceeds the "
                 f"limit {max_joint_actions:,}: its output layer alone would hold {weights:,} weights "
                 f"(about {mib:,.0f} MiB with target network and Adam moments); use fewer UAVs or "
                 f"clusters, a MARL scheme, or raise max_joint_actions",
@@ -364,13 +366,8 @@ class CRL(Scheme):
         return self.by_seed(legal[None])
 
     def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        joint = self.from_seed(actions)[0]
-        base = 5 * self.n_clusters
-        sub = np.empty((joint.shape[0], self.n_uavs), dtype=np.int64)
-        for k in range(self.n_uavs - 1, -1, -1):
-            sub[:, k] = joint % base
-            joint = joint // base
-        return sub // self.n_clusters, sub % self.n_clusters
+        sub = codec.decode_joint(self.from_seed(actions)[0], self.n_clusters, self.n_uavs)
+        return codec.decode(sub, self.n_clusters)
 
     def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
         return self.by_seed(-out.cost[None])

@@ -46,7 +46,6 @@ __all__ = [
     "study_names",
     "get_study",
     "run_study",
-    "pyplot",
 ]
 
 #: Study name -> module holding its ``STUDY`` object (imported on demand).
@@ -280,16 +279,6 @@ def get_study(name: str) -> Study:
         raise AoiOptError(f"unknown study {name!r}; allowed: {', '.join(STUDY_MODULES)}")
     module = importlib.import_module(STUDY_MODULES[name])
     return module.STUDIES[name]
-
-
-def pyplot():
-    """matplotlib.pyplot on the Agg backend (files only, no display)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def quick_note(budget: Budget) -> str:

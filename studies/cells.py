@@ -26,7 +26,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Cell", "jsonable", "canonical_json"]
+__all__ = ["Cell", "jsonable", "canonical_json", "INTERRUPTED_STATUS"]
+
+#: Exit status of a worker (:mod:`studies.worker`) whose cell was stopped by Ctrl-C.
+INTERRUPTED_STATUS = 130
 
 _KEY = re.compile(r"^[A-Za-z0-9_.=+\-/]+$")
 

@@ -32,10 +32,10 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.policy import mean_ci
 
-from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .base import Budget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods
-from .outputs import fmt, mark_quick, markdown_table, save_figure
+from .outputs import fmt, mark_quick, markdown_table, save_figure, subplots
 from .stats import summary
 from .tasks import instance_spec
 
@@ -240,9 +240,8 @@ def _time_to(result: dict, target: float) -> float | None:
 
 
 def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, label: str):
-    plt = pyplot()
     panels = [(m, u) for u in b.uavs for m in b.methods]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
+    fig, axes = subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
     for ax, (method, u) in zip(axes[0], panels, strict=True):
         for cand in b.candidates:
             res = runs.get((method, u, cand), [])

@@ -27,10 +27,10 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
 
-from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
+from .base import QUICK_DQN, Budget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, crl_runs, method
-from .outputs import mark_quick, markdown_table, save_figure
+from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
 from .stats import relative_gap_pct, summary
 from .tasks import instance_spec
 
@@ -208,7 +208,7 @@ class OptimalityGap(Study):
         ]
         if missing:
             md += ["", "Instances without a proven optimum (left out): " + ", ".join(missing)]
-        md += ["", _failures(records)]
+        md += ["", failures_note(records)]
         return StudyReport("\n".join(md), table, files, checks)
 
 
@@ -328,22 +328,9 @@ def _instances(records, optima) -> str:
     return markdown_table(headers, rows)
 
 
-def _failures(records) -> str:
-    bad = [r for r in records if r.get("status") == "failed"]
-    if not bad:
-        return "No cell failed."
-    lines = [f"{len(bad)} cell(s) failed (rerun the same command to retry them):", ""]
-    for r in bad[:30]:
-        lines.append(f"- `{r['key']}`: {(r.get('error') or '')[:300]}")
-    if len(bad) > 30:
-        lines.append(f"- ... and {len(bad) - 30} more (see cells.csv)")
-    return "\n".join(lines)
-
-
 def _figure(g, order, budget, out_dir, quick) -> list[Path]:
-    plt = pyplot()
     shown = [m for m in order if g.get(m)]
-    fig, ax = plt.subplots(figsize=(7.5, 0.45 * max(len(shown), 3) + 1.4))
+    fig, ax = subplots(figsize=(7.5, 0.45 * max(len(shown), 3) + 1.4))
     rng = np.random.default_rng(0)
     for row, name in enumerate(shown):
         m = METHODS[name]

@@ -30,6 +30,8 @@ __all__ = [
     "markdown_table",
     "fmt",
     "save_figure",
+    "subplots",
+    "failures_note",
     "mark_quick",
 ]
 
@@ -139,10 +141,20 @@ def mark_quick(fig, note: str) -> None:
     )
 
 
-def save_figure(fig, out_dir: str | Path, stem: str) -> list[Path]:
-    """Save ``fig`` as ``stem.png`` (150 dpi) and ``stem.pdf`` in ``out_dir``; close it."""
-    import matplotlib.pyplot as plt
+def subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
+    """A new figure and its axes, ``(fig, axes)`` as ``pyplot.subplots`` gives them.
 
+    Built with matplotlib's Figure API, so it needs no pyplot state and leaves the caller's
+    backend alone; ``kwargs`` go to :meth:`matplotlib.figure.Figure.subplots`.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
+def save_figure(fig, out_dir: str | Path, stem: str) -> list[Path]:
+    """Save ``fig`` as ``stem.png`` (150 dpi) and ``stem.pdf`` in ``out_dir``."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -152,5 +164,17 @@ def save_figure(fig, out_dir: str | Path, stem: str) -> list[Path]:
         path = out_dir / f"{stem}.{ext}"
         atomic_write_bytes(path, buf.getvalue())
         paths.append(path)
-    plt.close(fig)
     return paths
+
+
+def failures_note(records) -> str:
+    """Markdown lines naming the failed cells of ``records`` (at most 30), for a report."""
+    bad = [r for r in records if r.get("status") == "failed"]
+    if not bad:
+        return "No cell failed."
+    lines = [f"{len(bad)} cell(s) failed (rerun the same command to retry them):", ""]
+    for r in bad[:30]:
+        lines.append(f"- `{r['key']}`: {(r.get('error') or '')[:300]}")
+    if len(bad) > 30:
+        lines.append(f"- ... and {len(bad) - 30} more (see cells.csv)")
+    return "\n".join(lines)

@@ -55,7 +55,7 @@ from aoi_opt import __version__
 from aoi_opt.errors import AoiOptError
 from aoi_opt.io import write_json_atomic
 
-from .cells import Cell, canonical_json, jsonable
+from .cells import INTERRUPTED_STATUS, Cell, canonical_json, jsonable
 
 __all__ = [
     "CELL_FORMAT",
@@ -339,8 +339,6 @@ class LocalExecutor:
         import selectors
 
         from aoi_opt.resources import require_memory
-
-        from .worker import INTERRUPTED_STATUS
 
         queue = group_jobs(cells)
         workers = min(self.jobs, len(queue))

@@ -29,11 +29,10 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
 
-from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
+from .base import QUICK_DQN, Budget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, crl_runs, method
-from .optimality_gap import _failures
-from .outputs import mark_quick, markdown_table, save_figure
+from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
 from .stats import summary
 from .tasks import instance_spec
 
@@ -92,12 +91,11 @@ class _SweepBudget(Budget):
             )
         if self.mpc_options:  # built once here, so a bad option fails now, not in every cell
             from aoi_opt.instance import make_instance
-
-            from .tasks import make_study_policy
+            from aoi_opt.registry import make_policy
 
             tiny = make_instance(Scenario.preset("tiny"), seed=0)
             try:
-                make_study_policy("mpc", tiny, **self.mpc_options)
+                make_policy("mpc", tiny, **self.mpc_options)
             except (AoiOptError, TypeError) as exc:  # TypeError: an unknown option
                 raise AoiOptError(f"budget mpc_options: {exc}") from None
 
@@ -233,14 +231,13 @@ class _Sweep(Study):
             if _paper_setting(budget)
             else f"The paper's numbers apply to the `paper` preset; this run used `{budget.preset}`.",
             "",
-            _failures(records),
+            failures_note(records),
         ]
         return StudyReport("\n".join(md), table, files, [])
 
     def _figure(self, points, budget, out_dir, quick, metric, stem, ylabel) -> list[Path]:
-        plt = pyplot()
         panels = self.panels(budget)
-        fig, axes = plt.subplots(
+        fig, axes = subplots(
             1, len(panels), figsize=(5.6 * len(panels), 4.4), sharey=True, squeeze=False
         )
         for ax, (title, filt) in zip(axes[0], panels, strict=True):

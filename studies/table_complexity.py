@@ -18,11 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Budget, Study, StudyReport, pyplot, quick_note
+from .base import Budget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods
-from .optimality_gap import _failures
-from .outputs import fmt, mark_quick, markdown_table, save_figure
+from .outputs import failures_note, fmt, mark_quick, markdown_table, save_figure, subplots
 from .stats import summary
 from .tasks import instance_spec
 
@@ -123,7 +122,7 @@ class TableComplexity(Study):
             "",
             "![complexity](table-complexity.png)",
             "",
-            _failures(records),
+            failures_note(records),
         ]
         return StudyReport("\n".join(md), table, files, checks)
 
@@ -133,9 +132,8 @@ def _sci(x) -> str:
 
 
 def _figure(measured, b, out_dir, quick) -> list[Path]:
-    plt = pyplot()
     names = [n for n in b.methods if n in measured]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    fig, axes = subplots(1, 2, figsize=(10, 3.8))
     x = np.arange(len(names))
     for ax, idx, title, paper_label in (
         (axes[0], 0, "time per episode (ms)", "paper (V100)"),

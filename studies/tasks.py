@@ -36,17 +36,15 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance, make_instance
 from aoi_opt.plan import Plan, evaluate_plan
-from aoi_opt.policy import evaluate_policy
+from aoi_opt.policy import evaluate_policy, rollout_plan
+from aoi_opt.registry import make_policy
 from aoi_opt.scenario import Scenario
-from aoi_opt.simulator import SwarmSimulator
 
 __all__ = [
     "TASKS",
     "RESULT_FIELDS",
     "instance_spec",
     "build_instance",
-    "make_study_policy",
-    "rollout_plan",
     "policy_task",
     "learner_task",
     "learner_seeds_task",
@@ -56,9 +54,6 @@ __all__ = [
     "bound_task",
     "complexity_task",
 ]
-
-#: Policies not (yet) registered under ``aoi_opt.policies`` but known to the studies.
-_FALLBACK_POLICIES = {"mpc": "baselines.mpc:RecedingHorizon"}
 
 
 # ---------------------------------------------------------------------- instances
@@ -85,33 +80,6 @@ def _about(inst: Instance) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- policies
-def make_study_policy(name: str, instance: Instance, **options: Any):
-    """A registered policy; ``mpc`` falls back to :class:`baselines.mpc.RecedingHorizon`."""
-    from aoi_opt.registry import make_policy, policy_names
-
-    if name not in policy_names() and name in _FALLBACK_POLICIES:
-        from .runner import resolve_task  # the same "module:attr" import
-
-        return resolve_task(_FALLBACK_POLICIES[name])(instance, **options)
-    return make_policy(name, instance, **options)
-
-
-def rollout_plan(policy, instance: Instance, seed: int = 0) -> Plan:
-    """One episode of ``policy`` at batch 1 written down as a :class:`~aoi_opt.plan.Plan`."""
-    sim = SwarmSimulator(instance)
-    policy.reset(sim, 1, np.random.default_rng(seed))
-    state = sim.reset(1)
-    moves = np.empty((sim.horizon, sim.n_uavs), dtype=np.int64)
-    clusters = np.empty_like(moves)
-    for t in range(sim.horizon):
-        m, k = policy.act(state)
-        out = sim.step(state, m, k)
-        policy.observe(out)
-        moves[t], clusters[t] = np.asarray(m)[0], np.asarray(k)[0]
-        state = out.state
-    return Plan(moves, clusters, instance_digest=instance.digest, meta={"method": policy.name})
-
-
 def _plan_dict(instance: Instance, plan: Plan) -> dict[str, Any]:
     score = evaluate_plan(instance, plan)
     return {
@@ -146,7 +114,7 @@ def _score(policy, inst: Instance, params: dict) -> dict[str, Any]:
 def policy_task(params: dict) -> dict:
     """Score a registered policy: ``method``, ``instance``, ``options``, ``episodes``, ``seed``."""
     inst = build_instance(params["instance"])
-    policy = make_study_policy(params["method"], inst, **params.get("options", {}))
+    policy = make_policy(params["method"], inst, **params.get("options", {}))
     return {**_about(inst), **_score(policy, inst, params)}
 
 
@@ -323,7 +291,7 @@ def complexity_task(params: dict) -> dict:
     repeats = int(params.get("repeats", 20))
     name = params["method"]
     if name == "random-walk":
-        policy = make_study_policy("random-walk", inst)
+        policy = make_policy("random-walk", inst)
         seconds = complexity.episode_time(policy, inst, repeats, seed=int(params.get("seed", 0)))
         row = {"macs_per_decision": 0, "episode_time_s": seconds}
         row["signalling"] = complexity.signalling("rw", inst.scenario.uavs)

@@ -17,11 +17,10 @@ import numpy as np
 
 from aoi_opt.errors import AoiOptError
 
-from .base import QUICK_DQN, Budget, Study, StudyReport, pyplot, quick_note
+from .base import QUICK_DQN, Budget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, method
-from .optimality_gap import _failures
-from .outputs import mark_quick, markdown_table, save_figure
+from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
 from .stats import relative_gap_pct
 from .tasks import build_instance, instance_spec
 
@@ -127,7 +126,7 @@ class Trajectories(Study):
             "",
             "![trajectories](trajectories.png)",
             "",
-            _failures(records),
+            failures_note(records),
         ]
         return StudyReport("\n".join(md), table, files, [])
 
@@ -145,8 +144,9 @@ def plan_cells(records) -> list[tuple[str, int | None, dict]]:
 
 
 def _cluster_colors(n: int):
-    plt = pyplot()
-    cmap = plt.get_cmap("tab10" if n <= 10 else "tab20" if n <= 20 else "hsv")
+    import matplotlib
+
+    cmap = matplotlib.colormaps.get_cmap("tab10" if n <= 10 else "tab20" if n <= 20 else "hsv")
     return [cmap(k % cmap.N) if n <= 20 else cmap(k / n) for k in range(n)]
 
 
@@ -226,11 +226,10 @@ def _draw_timeline(ax, plan, colors) -> None:
 
 
 def _figure(inst, drawn, opt, b, out_dir, quick) -> list[Path]:
-    plt = pyplot()
     colors = _cluster_colors(inst.scenario.n_clusters)
     n = len(drawn)
     U = inst.scenario.uavs
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         2, n, figsize=(3.4 * n, 3.4 + 0.35 * U + 1.0), squeeze=False,
         gridspec_kw={"height_ratios": [3.4, 0.5 + 0.3 * U]},
     )  # fmt: skip

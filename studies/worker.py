@@ -27,10 +27,10 @@ import sys
 import threading
 import time
 
-__all__ = ["main", "die_with_parent", "INTERRUPTED_STATUS"]
+from .cells import INTERRUPTED_STATUS
 
-#: Exit status of a worker whose cell was stopped by Ctrl-C.
-INTERRUPTED_STATUS = 130
+__all__ = ["main", "die_with_parent"]
+
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 

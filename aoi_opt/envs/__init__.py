@@ -2,7 +2,8 @@
 
 - ``aoi_opt/UAVSwarm-v1`` (:class:`~aoi_opt.envs.swarm_env.UAVSwarmEnv`): the centralised
   view, one learner choosing the joint (move, cluster) of all UAVs. Registered with gymnasium
-  when :mod:`aoi_opt` is imported, so ``gymnasium.make("aoi_opt/UAVSwarm-v1", scenario="small")``
+  once :mod:`aoi_opt` and gymnasium are both imported (:mod:`aoi_opt.gym_registration`, in
+  either order, neither importing the other), so ``gymnasium.make("aoi_opt/UAVSwarm-v1", scenario="small")``
   works after ``import aoi_opt``, and ``gymnasium.make_vec(..., num_envs=N)`` gives the native
   vector environment over the batched simulator
   (:class:`~aoi_opt.envs.vector.UAVSwarmVectorEnv`).
@@ -18,8 +19,7 @@ every observation.
 
 from __future__ import annotations
 
-import gymnasium
-
+from ..gym_registration import ENV_ID, register_envs
 from .parallel import UAVSwarmParallelEnv, decode_action, encode_action, parallel_env
 from .swarm_env import AOI_RESOLUTIONS, UAVSwarmEnv, build_instance
 from .vector import UAVSwarmVectorEnv
@@ -38,23 +38,5 @@ __all__ = [
     "build_instance",
     "AOI_RESOLUTIONS",
 ]
-
-#: Gymnasium id of :class:`UAVSwarmEnv` (namespace ``aoi_opt``, version 1; v0 had 2-D spaces).
-ENV_ID = "aoi_opt/UAVSwarm-v1"
-
-
-def register_envs() -> None:
-    """Register :data:`ENV_ID` with gymnasium (once; calling again does nothing).
-
-    No ``max_episode_steps`` is given: the environment truncates itself after ``horizon``
-    frames, which depends on the scenario passed to ``gymnasium.make``.
-    """
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(
-            id=ENV_ID,
-            entry_point="aoi_opt.envs.swarm_env:UAVSwarmEnv",
-            vector_entry_point="aoi_opt.envs.vector:UAVSwarmVectorEnv",
-        )
-
 
 register_envs()

@@ -102,6 +102,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from .. import actions as codec
 from ..geometry import N_MOVES
 from ..instance import Instance
 from ..scenario import Scenario
@@ -143,7 +144,7 @@ def encode_action(move, cluster, n_clusters: int):
         raise EnvArgumentError("move", f"got {m.tolist()}; allowed range [0, 4]")
     if k.size and (k.min() < 0 or k.max() >= n_clusters):
         raise EnvArgumentError("cluster", f"got {k.tolist()}; allowed range [0, {n_clusters - 1}]")
-    a = m.astype(np.int64) * n_clusters + k.astype(np.int64)
+    a = codec.encode(m.astype(np.int64), k.astype(np.int64), n_clusters)
     return int(a) if a.ndim == 0 else a
 
 
@@ -157,11 +158,10 @@ def decode_action(a, n_clusters: int):
     arr = np.asarray(a)
     if arr.dtype.kind not in "iu":
         raise EnvArgumentError("action", f"got {a!r}; must be integer")
-    if arr.size and (arr.min() < 0 or arr.max() >= N_MOVES * n_clusters):
-        raise EnvArgumentError(
-            "action", f"got {arr.tolist()}; allowed range [0, {N_MOVES * n_clusters - 1}]"
-        )
-    move, cluster = np.divmod(arr.astype(np.int64), n_clusters)
+    n = codec.n_actions(n_clusters)
+    if arr.size and (arr.min() < 0 or arr.max() >= n):
+        raise EnvArgumentError("action", f"got {arr.tolist()}; allowed range [0, {n - 1}]")
+    move, cluster = codec.decode(arr.astype(np.int64), n_clusters)
     if arr.ndim == 0:
         return int(move), int(cluster)
     return move, cluster
@@ -199,7 +199,7 @@ class UAVSwarmParallelEnv(ParallelEnv):
         s = setup_core(
             self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides
         )
-        self.n_actions = N_MOVES * self.n_clusters
+        self.n_actions = codec.n_actions(self.n_clusters)
 
         self.possible_agents = [f"uav_{u}" for u in range(self.n_uavs)]
         self.agents: list[str] = []
@@ -285,10 +285,6 @@ class UAVSwarmParallelEnv(ParallelEnv):
         pass
 
     # ------------------------------------------------------------------ helpers
-    def action_masks(self) -> dict[str, np.ndarray]:
-        """Legal-action mask of every live agent, int8, shape (5C,) (as ``obs["action_mask"]``)."""
-        return {a: o["action_mask"] for a, o in self._observations().items()}
-
     def _observations(self) -> dict[str, dict[str, np.ndarray]]:
         batched = agent_observation(self.sim, self.sim_state, self.aoi_resolution)
         return {
@@ -325,7 +321,7 @@ class UAVSwarmParallelEnv(ParallelEnv):
                     "actions", f"{a}: got {int(v)}; need an int in [0, {self.n_actions})"
                 )
             flat[self._index[a]] = int(v)
-        moves, clusters = np.divmod(flat, self.n_clusters)
+        moves, clusters = codec.decode(flat, self.n_clusters)
         return moves, clusters
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
+from .. import actions as codec
 from ..errors import AoiOptError
 from ..geometry import N_MOVES
 from ..instance import Instance
@@ -168,7 +169,7 @@ def agent_observation_space(instance: Instance, resolution: str) -> spaces.Dict:
             "cell": spaces.MultiDiscrete(np.array([s.grid_x, s.grid_y], dtype=np.int64)),
             "agent": spaces.Box(low=0.0, high=1.0, shape=(s.uavs,), dtype=np.float32),
             "aoi": aoi_box(instance, resolution),
-            "action_mask": spaces.MultiBinary(N_MOVES * s.n_clusters),
+            "action_mask": spaces.MultiBinary(codec.n_actions(s.n_clusters)),
         }
     )
 
@@ -184,7 +185,7 @@ def agent_observation(sim: SwarmSimulator, state: SwarmState, resolution: str) -
         "cell": inst.grid.coords[state.cells].astype(np.int64),
         "agent": np.broadcast_to(np.eye(u, dtype=np.float32), (b, u, u)).copy(),
         "aoi": np.broadcast_to(ages[:, None, :], (b, u, ages.shape[1])).copy(),
-        "action_mask": np.repeat(sim.legal_moves(state), sim.n_clusters, axis=2).astype(np.int8),
+        "action_mask": codec.action_mask(sim.legal_moves(state), sim.n_clusters).astype(np.int8),
     }
 
 
