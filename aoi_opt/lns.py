@@ -53,6 +53,7 @@ from .instance import Instance
 from .milp import solve_milp
 from .plan import Plan, evaluate_plan
 from .references import FEASIBLE, ReferenceResult
+from .rollout import replay
 from .simulator import SwarmSimulator
 
 __all__ = ["plan_states", "terminal_age_cost", "reoptimise_window", "improve_plan"]
@@ -64,14 +65,9 @@ def plan_states(instance: Instance, plan: Plan) -> tuple[np.ndarray, np.ndarray]
     Row t is the state after t frames (row 0: the start).
     """
     sim = SwarmSimulator(instance)
-    state = sim.reset(1)
-    cells = [state.cells[0].copy()]
-    ages = [state.ages[0].copy()]
-    for t in range(plan.horizon):
-        state = sim.step(state, plan.moves[t][None], plan.clusters[t][None]).state
-        cells.append(state.cells[0].copy())
-        ages.append(state.ages[0].copy())
-    return np.array(cells), np.array(ages)
+    start = sim.reset(1)
+    states = [start] + [frame.result.state for frame in replay(plan, sim)]
+    return np.array([s.cells[0] for s in states]), np.array([s.ages[0] for s in states])
 
 
 def terminal_age_cost(instance: Instance, clusters_after: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from .errors import IllegalPlanError, InstanceFileError
 from .geometry import MOVE_NAMES, N_MOVES
 from .instance import Instance
 from .io import integer_array, read_versioned_json, write_json_atomic
+from .rollout import replay
 from .simulator import SwarmSimulator
 from .validate import FieldError, as_list
 
@@ -159,27 +160,30 @@ def evaluate_plan(instance: Instance, plan: Plan, check_digest: bool = True) -> 
         raise InstanceFileError(
             f"plan was made for instance {plan.instance_digest}, not {instance.digest}"
         )
-    sim = SwarmSimulator(instance)
-    state = sim.reset(1)
+    # Frames up to the first index out of range are replayed; the first error in frame order
+    # (an illegal move, else that index) is the one reported.
+    bad = (plan.moves < 0) | (plan.moves >= N_MOVES) | (plan.clusters < 0)
+    bad |= plan.clusters >= s.n_clusters
+    playable = int(np.argmax(bad.any(axis=1))) if bad.any() else s.horizon
     aoi, power = np.empty(s.horizon), np.empty(s.horizon)
-    for t in range(s.horizon):
-        moves, clusters = plan.moves[t], plan.clusters[t]
-        for u in range(s.uavs):
-            if not 0 <= moves[u] < N_MOVES:
-                raise IllegalPlanError(t, u, f"move index {moves[u]} not in [0, {N_MOVES})")
-            if not 0 <= clusters[u] < s.n_clusters:
-                raise IllegalPlanError(t, u, f"cluster {clusters[u]} not in [0, {s.n_clusters})")
-        out = sim.step(state, moves[None], clusters[None])
+    for t, frame in enumerate(replay(plan, SwarmSimulator(instance), playable)):
+        out = frame.result
         if out.illegal.any():
             u = int(np.flatnonzero(out.illegal[0])[0])
-            cell = instance.grid.cell(state.cells[0, u])
+            cell = instance.grid.cell(frame.state.cells[0, u])
             raise IllegalPlanError(
                 t,
                 u,
-                f"move {MOVE_NAMES[moves[u]]} from cell {cell} leaves the grid or enters the no-fly zone",
+                f"move {MOVE_NAMES[plan.moves[t, u]]} from cell {cell} leaves the grid or enters the no-fly zone",
             )
         aoi[t], power[t] = out.aoi_term[0], out.power_term[0]
-        state = out.state
+    if playable < s.horizon:
+        t = playable
+        u = int(np.argmax(bad[t]))
+        move, cluster = plan.moves[t, u], plan.clusters[t, u]
+        if not 0 <= move < N_MOVES:
+            raise IllegalPlanError(t, u, f"move index {move} not in [0, {N_MOVES})")
+        raise IllegalPlanError(t, u, f"cluster {cluster} not in [0, {s.n_clusters})")
     return PlanScore(
         objective=float(np.mean(aoi + power)),
         average_aoi=float(aoi.mean()),

@@ -19,6 +19,7 @@ from .geometry import N_MOVES
 from .instance import Instance
 from .plan import Plan
 from .resources import require_memory
+from .rollout import PlanReplay, rollout
 from .simulator import StepResult, SwarmSimulator, SwarmState
 
 __all__ = [
@@ -70,10 +71,11 @@ class BasePolicy:
         pass
 
 
-class PlanPolicy(BasePolicy):
+class PlanPolicy(PlanReplay):
     """Replays one open-loop :class:`~aoi_opt.plan.Plan` in every episode of the batch."""
 
     def __init__(self, plan: Plan, name: str = "plan"):
+        super().__init__(plan.moves, plan.clusters)
         self.plan = plan
         self.name = name
 
@@ -83,14 +85,6 @@ class PlanPolicy(BasePolicy):
                 f"plan shape {self.plan.moves.shape} does not fit (T, U) = ({sim.horizon}, {sim.n_uavs})"
             )
         super().reset(sim, batch, rng)
-
-    def act(self, state):
-        t = int(state.frame[0])
-        b = state.batch
-        return (
-            np.broadcast_to(self.plan.moves[t], (b, self.sim.n_uavs)).copy(),
-            np.broadcast_to(self.plan.clusters[t], (b, self.sim.n_uavs)).copy(),
-        )
 
 
 def mean_ci(x: np.ndarray, level: float = 0.95) -> tuple[float, float]:
@@ -167,32 +161,24 @@ def evaluate_policy(
     rng = np.random.default_rng(seed)
     sim = SwarmSimulator(instance)
     horizon = sim.horizon
-    aoi = np.empty(episodes)
-    power = np.empty(episodes)
+    aoi = np.zeros(episodes)
+    power = np.zeros(episodes)
     illegal = 0
     bar = _progress(episodes, horizon, policy.name) if progress else None
     try:
         for start in range(0, episodes, batch_size):
             b = min(batch_size, episodes - start)
-            policy.reset(sim, b, rng)
-            state = sim.reset(b)
-            aoi_sum = np.zeros(b)
-            power_sum = np.zeros(b)
-            for _ in range(horizon):
-                moves, clusters = policy.act(state)
-                out = sim.step(state, moves, clusters)
-                policy.observe(out)
-                aoi_sum += out.aoi_term
-                power_sum += out.power_term
-                illegal += int(out.illegal.sum())
-                state = out.state
+            for frame in rollout(policy, sim, b, rng):
+                aoi[start : start + b] += frame.result.aoi_term
+                power[start : start + b] += frame.result.power_term
+                illegal += int(frame.result.illegal.sum())
                 if bar is not None:
                     bar.update(b)  # counted in episode-frames, shown in episodes
-            aoi[start : start + b] = aoi_sum / horizon
-            power[start : start + b] = power_sum / horizon
     finally:
         if bar is not None:
             bar.close()
+    aoi /= horizon
+    power /= horizon
     objectives = aoi + power
     obj, obj_ci = mean_ci(objectives)
     a, a_ci = mean_ci(aoi)
@@ -233,20 +219,14 @@ def rollout_plan(policy: Policy, instance: Instance, seed: int = 0) -> Plan:
         as the simulator scored them.
     """
     sim = SwarmSimulator(instance)
-    policy.reset(sim, 1, np.random.default_rng(seed))
-    state = sim.reset(1)
     horizon, uavs = sim.horizon, sim.n_uavs
     moves = np.empty((horizon, uavs), dtype=np.int64)
     clusters = np.empty((horizon, uavs), dtype=np.int64)
     aoi = power = 0.0
-    for t in range(horizon):
-        m, k = policy.act(state)
-        out = sim.step(state, m, k)
-        policy.observe(out)
-        moves[t], clusters[t] = np.asarray(m)[0], np.asarray(k)[0]
-        aoi += float(out.aoi_term[0])
-        power += float(out.power_term[0])
-        state = out.state
+    for t, frame in enumerate(rollout(policy, sim, 1, np.random.default_rng(seed))):
+        moves[t], clusters[t] = np.asarray(frame.moves)[0], np.asarray(frame.clusters)[0]
+        aoi += float(frame.result.aoi_term[0])
+        power += float(frame.result.power_term[0])
     return Plan(
         moves,
         clusters,
@@ -284,33 +264,46 @@ def check_policy(policy: Policy, instance: Instance, batch: int = 3, seed: int =
     assert isinstance(policy.name, str) and policy.name, "policy.name must be a non-empty string"
     sim = SwarmSimulator(instance)
 
-    def rollout():
-        policy.reset(sim, batch, np.random.default_rng(seed))
-        state = sim.reset(batch)
-        actions = []
-        for t in range(sim.horizon):
-            before = (state.cells.copy(), state.ages.copy())
-            moves, clusters = policy.act(state)
-            moves, clusters = np.asarray(moves), np.asarray(clusters)
-            assert np.array_equal(state.cells, before[0]) and np.array_equal(
-                state.ages, before[1]
-            ), "act() must not modify the state"
-            for name, arr, hi in (
-                ("moves", moves, N_MOVES),
-                ("clusters", clusters, sim.n_clusters),
-            ):
-                assert arr.shape == (batch, sim.n_uavs), f"{name} shape {arr.shape}"
-                assert np.issubdtype(arr.dtype, np.integer), f"{name} dtype {arr.dtype}"
-                assert arr.min() >= 0 and arr.max() < hi, f"{name} out of [0, {hi}) at frame {t}"
-            out = sim.step(state, moves, clusters)
-            assert not out.illegal.any(), f"illegal move at frame {t}"
-            policy.observe(out)
-            actions.append((moves.copy(), clusters.copy()))
-            state = out.state
-        return actions
+    def actions():
+        out = []
+        frames = rollout(_Checked(policy, sim), sim, batch, np.random.default_rng(seed))
+        for t, frame in enumerate(frames):
+            assert not frame.result.illegal.any(), f"illegal move at frame {t}"
+            out.append((frame.moves.copy(), frame.clusters.copy()))
+        return out
 
-    first, second = rollout(), rollout()
+    first, second = actions(), actions()
     for t, ((m1, c1), (m2, c2)) in enumerate(zip(first, second, strict=True)):
         assert np.array_equal(m1, m2) and np.array_equal(c1, c2), (
             f"same seed, other action at frame {t}"
         )
+
+
+class _Checked:
+    """``policy`` with every ``act`` checked as :func:`check_policy` states it."""
+
+    def __init__(self, policy: Policy, sim: SwarmSimulator):
+        self.policy, self.sim = policy, sim
+        self.name = policy.name
+
+    def reset(self, sim, batch, rng):
+        self.batch = batch
+        self.policy.reset(sim, batch, rng)
+
+    def act(self, state):
+        t = int(state.frame[0])
+        before = (state.cells.copy(), state.ages.copy())
+        moves, clusters = self.policy.act(state)
+        moves, clusters = np.asarray(moves), np.asarray(clusters)
+        assert np.array_equal(state.cells, before[0]) and np.array_equal(state.ages, before[1]), (
+            "act() must not modify the state"
+        )
+        limits = (("moves", moves, N_MOVES), ("clusters", clusters, self.sim.n_clusters))
+        for name, arr, hi in limits:
+            assert arr.shape == (self.batch, self.sim.n_uavs), f"{name} shape {arr.shape}"
+            assert np.issubdtype(arr.dtype, np.integer), f"{name} dtype {arr.dtype}"
+            assert arr.min() >= 0 and arr.max() < hi, f"{name} out of [0, {hi}) at frame {t}"
+        return moves, clusters
+
+    def observe(self, result):
+        self.policy.observe(result)

@@ -361,16 +361,14 @@ def prove_entry(instance: Instance, time_limit: float | None = 300.0) -> dict:
 def _cap_binds(instance: Instance, plan: Plan) -> bool:
     """True if, along the replay of ``plan``, a cluster at age A_max goes unserved (so the
     cap, not the frame count, sets its next age)."""
+    from .rollout import replay
     from .simulator import SwarmSimulator
 
-    sim = SwarmSimulator(instance)
-    state = sim.reset(1)
-    for t in range(plan.horizon):
+    for t, frame in enumerate(replay(plan, SwarmSimulator(instance))):
         unserved = np.ones(instance.n_clusters, dtype=bool)
         unserved[plan.clusters[t]] = False
-        if (state.ages[0][unserved] >= instance.scenario.a_max).any():
+        if (frame.state.ages[0][unserved] >= instance.scenario.a_max).any():
             return True
-        state = sim.step(state, plan.moves[t][None], plan.clusters[t][None]).state
     return False
 
 

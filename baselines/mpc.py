@@ -35,6 +35,7 @@ from aoi_opt.instance import Instance
 from aoi_opt.milp import solve_milp
 from aoi_opt.plan import Plan
 from aoi_opt.policy import BasePolicy
+from aoi_opt.rollout import rollout
 from aoi_opt.simulator import SwarmState
 from aoi_opt.validate import as_float, as_int
 
@@ -132,16 +133,12 @@ class RecedingHorizon(BasePolicy):
 
     def _greedy_window(self, cells: np.ndarray, ages: np.ndarray, frame: int, horizon: int) -> Plan:
         """The greedy planner's next ``horizon`` decisions from this state, as a window plan."""
-        greedy = GreedyPlanner(self.instance)
-        greedy.reset(self.sim, 1, np.random.default_rng(0))
         state = SwarmState(cells[None].copy(), ages[None].copy(), np.array([frame]))
-        moves = np.empty((horizon, cells.size), dtype=np.int64)
-        clusters = np.empty_like(moves)
-        for t in range(horizon):
-            m, k = greedy.act(state)
-            moves[t], clusters[t] = m[0], k[0]
-            state = self.sim.step(state, m, k).state
-        return Plan(moves, clusters)
+        frames = list(rollout(GreedyPlanner(self.instance), self.sim, start=state, frames=horizon))
+        return Plan(
+            np.array([f.moves[0] for f in frames], dtype=np.int64).reshape(horizon, cells.size),
+            np.array([f.clusters[0] for f in frames], dtype=np.int64).reshape(horizon, cells.size),
+        )
 
     def act(self, state):
         batch, n_uavs = state.cells.shape

@@ -28,6 +28,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aoi_opt.instance import Instance
 from aoi_opt.policy import Policy
+from aoi_opt.rollout import rollout
 from aoi_opt.simulator import SwarmSimulator
 
 from .config import DQNConfig
@@ -86,13 +87,8 @@ def episode_time(policy: Policy, instance: Instance, repeats: int = 20, seed: in
     times = []
     for r in range(repeats + 1):
         start = time.perf_counter()
-        policy.reset(sim, 1, rng)
-        state = sim.reset(1)
-        for _ in range(sim.horizon):
-            moves, clusters = policy.act(state)
-            out = sim.step(state, moves, clusters)
-            policy.observe(out)
-            state = out.state
+        for _ in rollout(policy, sim, 1, rng):
+            pass
         if r:
             times.append(time.perf_counter() - start)
     return float(np.median(times))
