@@ -94,7 +94,7 @@ Examples
 >>> from aoi_opt import Scenario, make_instance
 >>> inst = make_instance(Scenario.preset("tiny"), seed=0)
 >>> res = scheduling_bound(inst)
->>> res.bound >= counting_bound(inst) - 1e-9
+>>> res.bound >= counting_bound(inst).bound - 1e-9
 True
 """
 
@@ -366,14 +366,15 @@ def _lower_convex_envelope(y: np.ndarray) -> np.ndarray:
     return np.interp(np.arange(len(y)), xs, vs)
 
 
-def counting_bound(instance: Instance) -> float:
+def counting_bound(instance: Instance) -> ReferenceResult:
     """The counting lower bound on P1 (module docstring): weaker, closed-form cross-check.
 
     Returns
     -------
-    float
-        Mean per frame, the unit of P1.
+    ReferenceResult
+        Status ``bound``, ``bound`` the mean per frame (the unit of P1), no plan.
     """
+    start = time.perf_counter()
     s = instance.scenario
     horizon = s.horizon
     p = power_floors(instance)[-1]  # least power over every cell reachable within T moves
@@ -387,4 +388,13 @@ def counting_bound(instance: Instance) -> float:
     budget = min(s.uavs * horizon, marginal.size)
     taken = np.sort(marginal)[:budget]
     total = env[:, 0].sum() + taken[taken < 0].sum() + horizon * s.uavs * pmin
-    return float(total / horizon)
+    return ReferenceResult(
+        method="counting-bound",
+        status=BOUND,
+        objective=None,
+        bound=float(total / horizon),
+        gap=None,
+        plan=None,
+        solve_time_s=time.perf_counter() - start,
+        extra={"bound": "counting"},
+    )

@@ -15,6 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .errors import AoiOptError
 from .geometry import N_MOVES
 from .instance import Instance
 from .plan import Plan
@@ -26,6 +27,7 @@ __all__ = [
     "Policy",
     "BasePolicy",
     "PlanPolicy",
+    "Planner",
     "PolicyScore",
     "evaluate_policy",
     "check_policy",
@@ -55,11 +57,28 @@ class Policy(Protocol):
 
 
 class BasePolicy:
-    """Convenience base: stores the simulator, batch and generator; ``observe`` does nothing."""
+    """Convenience base: the instance rule, and the simulator, batch and generator kept.
+
+    Every policy is built for an instance (``factory(instance, **options)``, as the registry
+    calls it). One rule holds for all of them: run on another instance, ``reset`` hands it to
+    :meth:`fit` first. A policy that only reads the simulator (random walk, round robin)
+    takes it as it is, a planner rebuilds its tables, and a learned policy refuses it (its
+    networks were trained on one instance). ``observe`` does nothing.
+    """
 
     name = "base"
 
+    def __init__(self, instance: Instance | None = None):
+        self.instance = instance
+
+    def fit(self, instance: Instance) -> None:
+        """Adapt to ``instance`` (default: keep it; override to rebuild tables or refuse)."""
+        self.instance = instance
+
     def reset(self, sim: SwarmSimulator, batch: int, rng: np.random.Generator) -> None:
+        mine = getattr(self, "instance", None)
+        if mine is None or (sim.instance is not mine and sim.instance.digest != mine.digest):
+            self.fit(sim.instance)
         self.sim = sim
         self.batch = batch
         self.rng = rng
@@ -69,6 +88,17 @@ class BasePolicy:
 
     def observe(self, result: StepResult) -> None:
         pass
+
+
+class Planner(BasePolicy):
+    """A deterministic policy, hence an open-loop plan in disguise: adds :meth:`plan`."""
+
+    def plan(self, instance: Instance | None = None) -> Plan:
+        """One episode on ``instance`` (default: the one it was built for), as a Plan."""
+        instance = self.instance if instance is None else instance
+        if instance is None:
+            raise AoiOptError(f"{self.name}.plan() needs an instance: pass one, or build with one")
+        return rollout_plan(self, instance)
 
 
 class PlanPolicy(PlanReplay):

@@ -43,9 +43,7 @@ from aoi_opt.clustering import balanced_clusters
 from aoi_opt.errors import AoiOptError
 from aoi_opt.geometry import HOVER, MOVES, Grid
 from aoi_opt.instance import Instance
-from aoi_opt.policy import BasePolicy
-
-from ._rollout import PlannerMixin
+from aoi_opt.policy import Planner
 
 __all__ = ["GraphPlanner", "shortest_path_moves", "flight_graph"]
 
@@ -121,7 +119,7 @@ def _improve_groups(labels, n_groups, w, power, coef, max_passes=20):
     return labels
 
 
-class GraphPlanner(PlannerMixin, BasePolicy):
+class GraphPlanner(Planner):
     """Shortest paths to group homes, then greedy (UAV, cluster) matching (module docstring).
 
     Parameters
@@ -147,9 +145,10 @@ class GraphPlanner(PlannerMixin, BasePolicy):
         if int(seed) != seed:
             raise AoiOptError(f"seed must be an integer, got {seed!r}")
         self.seed = int(seed)
-        self._build(instance)
+        self.fit(instance)
 
-    def _build(self, instance: Instance) -> None:
+    def fit(self, instance: Instance) -> None:
+        """Build the flight tables, groups and homes of ``instance``."""
         s = instance.scenario
         grid = instance.grid
         self.instance = instance
@@ -185,11 +184,6 @@ class GraphPlanner(PlannerMixin, BasePolicy):
         owner = np.empty(n_groups, dtype=np.int64)
         owner[group_of] = uav_of
         self.groups = owner[labels]
-
-    def reset(self, sim, batch, rng):
-        if sim.instance is not self.instance and sim.instance.digest != self.instance.digest:
-            self._build(sim.instance)
-        super().reset(sim, batch, rng)
 
     def act(self, state):
         cells = state.cells  # (B, U)

@@ -41,10 +41,9 @@ from scipy.optimize import linear_sum_assignment
 
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
-from aoi_opt.policy import BasePolicy
+from aoi_opt.policy import Planner
 from aoi_opt.validate import as_int
 
-from ._rollout import PlannerMixin
 from .graph_planner import shortest_path_moves
 
 __all__ = ["GreedyPlanner", "lookahead_power"]
@@ -74,7 +73,7 @@ def lookahead_power(instance: Instance, lookahead: int) -> np.ndarray:
     return out
 
 
-class GreedyPlanner(PlannerMixin, BasePolicy):
+class GreedyPlanner(Planner):
     """Per-frame optimal assignment of UAVs to clusters (module docstring).
 
     Parameters
@@ -91,9 +90,10 @@ class GreedyPlanner(PlannerMixin, BasePolicy):
         if not isinstance(instance, Instance):
             raise AoiOptError("GreedyPlanner needs an Instance")
         self.lookahead = as_int(lookahead, "lookahead", lo=1)
-        self._build(instance)
+        self.fit(instance)
 
-    def _build(self, instance: Instance) -> None:
+    def fit(self, instance: Instance) -> None:
+        """Build the look-ahead tables of ``instance``."""
         s = instance.scenario
         self.instance = instance
         self.coef = s.zeta / s.devices
@@ -102,11 +102,6 @@ class GreedyPlanner(PlannerMixin, BasePolicy):
         # No frame looks further than the horizon, so neither does the table (nor its memory).
         depth = min(self.lookahead, s.horizon)
         self.table = self.coef * lookahead_power(instance, depth)  # (L, n_cells, C)
-
-    def reset(self, sim, batch, rng):
-        if sim.instance is not self.instance and sim.instance.digest != self.instance.digest:
-            self._build(sim.instance)
-        super().reset(sim, batch, rng)
 
     def act(self, state):
         key = np.concatenate([state.cells, state.ages, state.frame[:, None]], axis=1)

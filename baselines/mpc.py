@@ -34,7 +34,7 @@ from aoi_opt.geometry import HOVER
 from aoi_opt.instance import Instance
 from aoi_opt.milp import solve_milp
 from aoi_opt.plan import Plan
-from aoi_opt.policy import BasePolicy
+from aoi_opt.policy import Planner
 from aoi_opt.rollout import rollout
 from aoi_opt.simulator import SwarmState
 from aoi_opt.validate import as_float, as_int
@@ -44,7 +44,7 @@ from .greedy import GreedyPlanner
 __all__ = ["RecedingHorizon"]
 
 
-class RecedingHorizon(BasePolicy):
+class RecedingHorizon(Planner):
     """Receding-horizon MILP planner (module docstring).
 
     Parameters
@@ -96,10 +96,12 @@ class RecedingHorizon(BasePolicy):
         # policy deterministic (same state, same action) and repeated episodes cheap.
         self._cache = {}
 
+    def fit(self, instance: Instance) -> None:
+        """Plan for ``instance`` from now on (the memo of window solves starts empty)."""
+        self.instance = instance
+        self._cache = {}
+
     def reset(self, sim, batch, rng):
-        if sim.instance is not self.instance and sim.instance.digest != self.instance.digest:
-            self.instance = sim.instance
-            self._cache = {}
         super().reset(sim, batch, rng)
         self._segments = [None] * batch  # per episode: (first frame, moves (H, U), clusters)
 

@@ -15,9 +15,6 @@ class RandomWalk(BasePolicy):
 
     name = "random-walk"
 
-    def __init__(self, instance=None):
-        pass
-
     def act(self, state):
         legal = self.sim.legal_moves(state)  # (B, U, 5)
         # Uniform among legal moves: the arg-max of uniform keys over the legal set.

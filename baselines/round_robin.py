@@ -12,14 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 from aoi_opt.geometry import HOVER
-from aoi_opt.policy import BasePolicy
-
-from ._rollout import PlannerMixin
+from aoi_opt.policy import Planner
 
 __all__ = ["RoundRobin"]
 
 
-class RoundRobin(PlannerMixin, BasePolicy):
+class RoundRobin(Planner):
     """Hover and serve cluster ``(t U + u) mod C`` at frame t.
 
     Parameters
@@ -29,9 +27,6 @@ class RoundRobin(PlannerMixin, BasePolicy):
     """
 
     name = "round-robin"
-
-    def __init__(self, instance=None):
-        self.instance = instance
 
     def act(self, state):
         u = np.arange(self.sim.n_uavs)

@@ -18,7 +18,6 @@ from aoi_opt.milp import MAX_VARIABLES, solve_lp_relaxation, solve_milp
 from aoi_opt.plan import Plan, evaluate_plan
 from aoi_opt.references import FEASIBLE, ReferenceResult
 
-from ._rollout import rollout_plan
 from .graph_planner import GraphPlanner
 from .greedy import GreedyPlanner
 from .mpc import RecedingHorizon
@@ -52,13 +51,14 @@ def solve(
     instance: Instance,
     method: str,
     time_limit: float | None = None,
-    gap: float | None = None,
+    rel_gap: float | None = None,
     threads: int = 1,
     max_variables: int = MAX_VARIABLES,
 ) -> ReferenceResult:
     """Run ``method`` (one of :data:`METHODS`) on ``instance``.
 
-    ``time_limit`` (s) and ``gap`` (relative) apply to the MILP and, per window, to ``mpc``;
+    ``time_limit`` (s) and ``rel_gap`` (the relative gap asked of the solver; the result's
+    ``gap`` is the one achieved) apply to the MILP and, per window, to ``mpc``;
     the MILP is warm-started from the greedy plan and refuses models above ``max_variables``
     estimated variables.
     """
@@ -68,7 +68,7 @@ def solve(
         return solve_milp(
             instance,
             time_limit=time_limit,
-            rel_gap=1e-9 if gap is None else gap,
+            rel_gap=1e-9 if rel_gap is None else rel_gap,
             threads=threads,
             warm_start="greedy",
             max_variables=max_variables,
@@ -90,8 +90,8 @@ def solve(
         options = {"threads": threads}
         if time_limit is not None:
             options["time_limit"] = time_limit
-        if gap is not None:
-            options["rel_gap"] = gap
+        if rel_gap is not None:
+            options["rel_gap"] = rel_gap
         planner = RecedingHorizon(instance, **options)
-    plan = rollout_plan(planner, instance)
+    plan = planner.plan(instance)
     return planner_result(method, instance, plan, time.perf_counter() - start)

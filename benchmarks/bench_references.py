@@ -141,7 +141,7 @@ def _value(inst, method: str, mpc_options: dict | None = None) -> float:
         return evaluate_policy(make_policy(method, inst), inst, episodes, seed=0).objective
     if method == "mpc" and mpc_options:
         from aoi_opt.plan import evaluate_plan
-        from baselines._rollout import rollout_plan
+        from aoi_opt.policy import rollout_plan
         from baselines.mpc import RecedingHorizon
 
         plan = rollout_plan(RecedingHorizon(inst, **mpc_options), inst)

@@ -63,12 +63,15 @@ class LearnedPolicy(BasePolicy):
     def instance(self) -> Instance:
         return self.scheme.instance
 
-    def reset(self, sim: SwarmSimulator, batch: int, rng: np.random.Generator) -> None:
-        if sim.instance.digest != self.scheme.instance.digest:
+    def fit(self, instance: Instance) -> None:
+        """Refuse ``instance`` unless it is the one trained on: networks do not transfer."""
+        if instance.digest != self.scheme.instance.digest:
             raise CheckpointError(
                 f"policy {self.name!r} was trained on instance {self.scheme.instance.digest}, "
-                f"not on {sim.instance.digest}"
+                f"not on {instance.digest}"
             )
+
+    def reset(self, sim: SwarmSimulator, batch: int, rng: np.random.Generator) -> None:
         super().reset(sim, batch, rng)
         self.scheme.reset(batch)
         self._clusters = None

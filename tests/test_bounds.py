@@ -100,7 +100,7 @@ def test_bounds_below_exact_optimum_on_random_tiny_instances(index):
     lam = np.random.default_rng(index).exponential(0.3, size=scenario.horizon)
     assert lagrangian(inst, lam) <= opt + tol
     # The counting bound is valid and never above the scheduling bound.
-    cb = counting_bound(inst)
+    cb = counting_bound(inst).bound
     assert cb <= opt + tol
     assert cb <= res.bound + 1e-7
     if scenario.horizon == 1 and (scenario.uavs == 1 or scenario.start == "bs"):
@@ -173,7 +173,7 @@ def test_bound_is_finite_horizon_aware():
 def test_bound_below_baselines(preset):
     inst = make_instance(Scenario.preset(preset), seed=0)
     bound = scheduling_bound(inst).bound
-    assert counting_bound(inst) <= bound + 1e-7
+    assert counting_bound(inst).bound <= bound + 1e-7
     for policy in (RandomWalk(inst), RoundRobin(inst)):
         score = evaluate_policy(policy, inst, episodes=20, seed=1)
         assert bound <= score.objectives.min()
@@ -189,7 +189,7 @@ def test_paper_scale_bound_is_fast_and_tight_to_the_lp():
     assert res.extra["lp_value"] is not None
     assert abs(res.extra["dual_gap"]) <= 1e-6 * res.bound
     # It beats the counting bound and the AoI floor that ignores power.
-    assert res.bound > counting_bound(inst)
+    assert res.bound > counting_bound(inst).bound
     assert res.bound > 14 / 12  # U = 10 of C = 12 served per frame, equal weights
 
 

@@ -14,8 +14,8 @@ from aoi_opt.lagrangian import trajectory_bound
 from aoi_opt.lns import improve_plan, plan_states, reoptimise_window, terminal_age_cost
 from aoi_opt.milp import build_model, encode_plan, solve_lp_relaxation, solve_milp
 from aoi_opt.plan import Plan, evaluate_plan
+from aoi_opt.policy import rollout_plan
 from aoi_opt.window_bound import window_bound
-from baselines._rollout import rollout_plan
 from baselines.greedy import GreedyPlanner
 
 

@@ -105,7 +105,7 @@ def test_milp_equals_dp_and_bounds_order(seed):
         milp.bound,
         dp.bound,
         scheduling_bound(inst).bound,
-        counting_bound(inst),
+        counting_bound(inst).bound,
     ):
         assert bound <= dp.objective + 1e-9
     names = [n for n in PLANNERS if n in policy_names()]
