@@ -109,7 +109,7 @@ from scipy.optimize import linprog
 
 from .errors import AoiOptError
 from .instance import Instance
-from .references import BOUND, ReferenceResult
+from .references import ReferenceResult
 
 __all__ = ["power_floors", "lagrangian", "scheduling_bound", "counting_bound"]
 
@@ -308,24 +308,17 @@ def scheduling_bound(
         value, lam = _subgradient(s, w, q, pmin, lam, int(iterations))
     else:
         value, _ = _lagrangian(s, w, q, pmin, lam)
-    return ReferenceResult(
-        method="bound",
-        status=BOUND,
-        objective=None,
-        bound=float(value),
-        gap=None,
-        plan=None,
-        solve_time_s=time.perf_counter() - start,
-        nodes=None,
-        extra={
-            "bound": "scheduling",
-            "lp_value": lp_value,
-            "dual_gap": None if lp_value is None else lp_value - float(value),
-            "multiplier_method": how,
-            "solver_message": info,
-            "multipliers": lam.tolist(),
-            "power_floor_term": s.uavs * float(pmin.mean()),
-        },
+    return ReferenceResult.lower_bound(
+        "bound",
+        float(value),
+        time.perf_counter() - start,
+        bound="scheduling",
+        lp_value=lp_value,
+        dual_gap=None if lp_value is None else lp_value - float(value),
+        multiplier_method=how,
+        solver_message=info,
+        multipliers=lam.tolist(),
+        power_floor_term=s.uavs * float(pmin.mean()),
     )
 
 
@@ -388,13 +381,6 @@ def counting_bound(instance: Instance) -> ReferenceResult:
     budget = min(s.uavs * horizon, marginal.size)
     taken = np.sort(marginal)[:budget]
     total = env[:, 0].sum() + taken[taken < 0].sum() + horizon * s.uavs * pmin
-    return ReferenceResult(
-        method="counting-bound",
-        status=BOUND,
-        objective=None,
-        bound=float(total / horizon),
-        gap=None,
-        plan=None,
-        solve_time_s=time.perf_counter() - start,
-        extra={"bound": "counting"},
+    return ReferenceResult.lower_bound(
+        "counting-bound", float(total / horizon), time.perf_counter() - start, bound="counting"
     )

@@ -110,119 +110,132 @@ def certify(
         ``extra``: ``plan_method``, ``bound_method`` (which method made each), ``steps`` (one
         row per method: ``method``, ``objective`` or ``bound``, ``seconds``), ``interrupted``.
     """
-    if not time_limit > 0:
-        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
-    if not 0 <= plan_share <= 1:
-        raise AoiOptError(f"plan_share: got {plan_share}; must be in [0, 1]")
-    start = time.perf_counter()
-    say = progress or (lambda line: None)
-    steps: list[dict] = []
-
-    def left() -> float:
-        return time_limit - (time.perf_counter() - start)
-
-    def note_plan(method, p, seconds):
-        value = evaluate_plan(instance, p).objective
-        steps.append({"method": method, "objective": value, "seconds": seconds})
-        say(f"plan  {method:<18} {value:.6f}  ({seconds:.1f} s)")
-        return value
-
-    def note_bound(method, value, seconds):
-        steps.append({"method": method, "bound": value, "seconds": seconds})
-        say(f"bound {method:<18} {value:.6f}  ({seconds:.1f} s)")
-
+    _check_options(time_limit, plan_share)
+    cert = _Certificate(instance, time_limit, progress)
     t = time.perf_counter()
-    if plan is None:
-        plan, plan_method = start_plan(instance)
-    else:
-        plan_method = plan.meta.get("method", "given")
-    best_plan = plan
-    best_obj = note_plan(plan_method, plan, time.perf_counter() - t)
-    best_bound, bound_method = -np.inf, None
-    interrupted = False
+    plan, plan_method = (
+        start_plan(instance) if plan is None else (plan, plan.meta.get("method", "given"))
+    )
+    cert.note_plan(plan_method, plan, time.perf_counter() - t, first=True)
     try:
-        sched = scheduling_bound(instance)
-        note_bound("scheduling-bound", sched.bound, sched.solve_time_s)
-        best_bound, bound_method = sched.bound, "scheduling-bound"
-        lag = trajectory_bound(
-            instance,
-            iterations=lagrangian_iterations,
-            target=best_obj,
-            time_limit=max(left() * 0.05, 1.0),
-        )
-        note_bound("trajectory-bound", lag.bound, lag.solve_time_s)
-        if lag.bound > best_bound:
-            best_bound, bound_method = lag.bound, "trajectory-bound"
-        mu = np.asarray(lag.extra["multipliers"])
-
-        budget = left() * plan_share
+        mu = _lagrangian_steps(cert, lagrangian_iterations)
+        budget = cert.left() * plan_share
         if budget > 1:
             res = improve_plan(
                 instance,
-                best_plan,
+                cert.plan,
                 window=lns_window,
                 time_limit=budget,
                 window_time=lns_window_time,
                 threads=threads,
             )
-            value = note_plan("lns", res.plan, res.solve_time_s)
-            if value < best_obj:
-                best_plan, best_obj, plan_method = res.plan, value, f"lns from {plan_method}"
-        if estimate_size(instance) <= max_variables and left() > 1:
-            res = solve_milp(
-                instance,
-                time_limit=left(),
-                threads=threads,
-                warm_start=best_plan,
-                max_variables=max_variables,
-            )
-            if res.plan is not None:
-                value = note_plan("milp", res.plan, res.solve_time_s)
-                if value < best_obj:
-                    best_plan, best_obj, plan_method = res.plan, value, "milp"
-            if res.bound is not None:
-                note_bound("milp", res.bound, res.solve_time_s)
-                if res.bound > best_bound:
-                    best_bound, bound_method = res.bound, "milp"
-        if left() > 1 and relative_gap(best_obj, best_bound) > OPTIMAL_GAP:
-            res = window_bound(
-                instance,
-                window=bound_window,
-                multipliers=mu,
-                time_limit=left(),
-                threads=threads,
-            )
-            note_bound("window-bound", res.bound, res.solve_time_s)
-            if res.bound > best_bound:
-                best_bound, bound_method = res.bound, "window-bound"
+            cert.note_plan(f"lns from {cert.plan_method}", res.plan, res.solve_time_s, "lns")
+        if estimate_size(instance) <= max_variables and cert.left() > 1:
+            _milp_step(cert, threads, max_variables)
+        if cert.left() > 1 and relative_gap(cert.objective, cert.bound) > OPTIMAL_GAP:
+            res = window_bound(instance, bound_window, mu, time_limit=cert.left(), threads=threads)
+            cert.note_bound("window-bound", res.bound, res.solve_time_s)
     except KeyboardInterrupt:
-        interrupted = True
-        say("interrupted: reporting the best plan and bound so far")
-    best_bound = min(best_bound, best_obj)  # a bound above a replayed plan is solver noise
-    gap = relative_gap(best_obj, best_bound)
-    if gap is not None and gap <= OPTIMAL_GAP:
-        status = OPTIMAL
-    elif interrupted or left() <= 0.05 * time_limit:
-        status = TIME_LIMIT
-    else:
-        status = FEASIBLE
-    meta = dict(best_plan.meta)
-    meta.update(method=plan_method, objective=best_obj, bound=best_bound)
-    final = Plan(best_plan.moves, best_plan.clusters, instance.digest, meta)
-    return ReferenceResult(
-        method="certify",
-        status=status,
-        objective=best_obj,
-        bound=float(best_bound),
-        gap=gap,
-        plan=final,
-        solve_time_s=time.perf_counter() - start,
-        nodes=None,
-        extra={
-            "plan_method": plan_method,
-            "bound_method": bound_method,
-            "steps": steps,
-            "interrupted": interrupted,
-            "time_limit": float(time_limit),
-        },
+        cert.interrupted = True
+        cert.say("interrupted: reporting the best plan and bound so far")
+    return cert.result()
+
+
+def _check_options(time_limit: float, plan_share: float) -> None:
+    if not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    if not 0 <= plan_share <= 1:
+        raise AoiOptError(f"plan_share: got {plan_share}; must be in [0, 1]")
+
+
+class _Certificate:
+    """The best plan and the best bound so far, the steps that made them, the time left."""
+
+    def __init__(self, instance: Instance, time_limit: float, progress):
+        self.instance = instance
+        self.time_limit = time_limit
+        self.start = time.perf_counter()
+        self.say = progress or (lambda line: None)
+        self.steps: list[dict] = []
+        self.plan, self.objective, self.plan_method = None, np.inf, None
+        self.bound, self.bound_method = -np.inf, None
+        self.interrupted = False
+
+    def left(self) -> float:
+        return self.time_limit - (time.perf_counter() - self.start)
+
+    def note_plan(self, method, plan, seconds, step=None, first=False) -> None:
+        """Record a plan made by ``step`` (default ``method``); keep it if it is better."""
+        value = evaluate_plan(self.instance, plan).objective
+        step = method if step is None else step
+        self.steps.append({"method": step, "objective": value, "seconds": seconds})
+        self.say(f"plan  {step:<18} {value:.6f}  ({seconds:.1f} s)")
+        if first or value < self.objective:
+            self.plan, self.objective, self.plan_method = plan, value, method
+
+    def note_bound(self, method, value, seconds, first=False) -> None:
+        """Record a bound; keep it if it is higher."""
+        self.steps.append({"method": method, "bound": value, "seconds": seconds})
+        self.say(f"bound {method:<18} {value:.6f}  ({seconds:.1f} s)")
+        if first or value > self.bound:
+            self.bound, self.bound_method = value, method
+
+    def result(self) -> ReferenceResult:
+        """The certificate as a result (status by the gap and the time used)."""
+        best_bound = min(self.bound, self.objective)  # a bound above a replayed plan is noise
+        gap = relative_gap(self.objective, best_bound)
+        if gap is not None and gap <= OPTIMAL_GAP:
+            status = OPTIMAL
+        elif self.interrupted or self.left() <= 0.05 * self.time_limit:
+            status = TIME_LIMIT
+        else:
+            status = FEASIBLE
+        meta = dict(self.plan.meta)
+        meta.update(method=self.plan_method, objective=self.objective, bound=best_bound)
+        final = Plan(self.plan.moves, self.plan.clusters, self.instance.digest, meta)
+        return ReferenceResult(
+            method="certify",
+            status=status,
+            objective=self.objective,
+            bound=float(best_bound),
+            gap=gap,
+            plan=final,
+            solve_time_s=time.perf_counter() - self.start,
+            nodes=None,
+            extra={
+                "plan_method": self.plan_method,
+                "bound_method": self.bound_method,
+                "steps": self.steps,
+                "interrupted": self.interrupted,
+                "time_limit": float(self.time_limit),
+            },
+        )
+
+
+def _lagrangian_steps(cert: _Certificate, iterations: int) -> np.ndarray:
+    """The scheduling bound, then the trajectory Lagrangian; returns its multipliers."""
+    sched = scheduling_bound(cert.instance)
+    cert.note_bound("scheduling-bound", sched.bound, sched.solve_time_s, first=True)
+    lag = trajectory_bound(
+        cert.instance,
+        iterations=iterations,
+        target=cert.objective,
+        time_limit=max(cert.left() * 0.05, 1.0),
     )
+    cert.note_bound("trajectory-bound", lag.bound, lag.solve_time_s)
+    return np.asarray(lag.extra["multipliers"])
+
+
+def _milp_step(cert: _Certificate, threads: int, max_variables: int) -> None:
+    """The full MILP, warm-started from the best plan, for the time left."""
+    res = solve_milp(
+        cert.instance,
+        time_limit=cert.left(),
+        threads=threads,
+        warm_start=cert.plan,
+        max_variables=max_variables,
+    )
+    if res.plan is not None:
+        cert.note_plan("milp", res.plan, res.solve_time_s)
+    if res.bound is not None:
+        cert.note_bound("milp", res.bound, res.solve_time_s)

@@ -87,8 +87,7 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
     """
     t0 = time.perf_counter()
     s = instance.scenario
-    U, C, T, A = s.uavs, s.n_clusters, s.horizon, s.a_max
-    grid = instance.grid
+    U, C, T = s.uavs, s.n_clusters, s.horizon
     n_actions = codec.n_actions(C, U)
     if n_actions > max_transitions:
         raise AoiOptError(
@@ -96,67 +95,11 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
             f" (budget {max_transitions} transitions); solve it with the MILP (aoi_opt.milp)"
         )
     sim = SwarmSimulator(instance)
-    moves_j, clusters_j, codes_j = _joint_actions(U, C)
-
-    # ---- forward: reachable states of each frame, and their transitions
-    start = sim.reset(1)
-    cells = np.sort(start.cells, axis=1)
-    ages = start.ages
-    layers = []  # per frame t: (cells, ages, valid (N, nA), cost (N, nA), next index (N, nA))
-    used = 0
-    for t in range(T):
-        n = cells.shape[0]
-        used += n * n_actions
-        if used > max_transitions:
-            raise AoiOptError(
-                f"instance too large for exact DP: over {max_transitions} transitions by"
-                f" frame {t} ({n} states x {n_actions} joint actions); solve it with the MILP (aoi_opt.milp)"
-            )
-        # legal joint actions, one order only among UAVs that share a cell
-        valid = np.ones((n, n_actions), dtype=bool)
-        for u in range(U):
-            valid &= grid.legal[cells[:, u][:, None], moves_j[None, :, u]]
-            if u + 1 < U:
-                same = cells[:, u] == cells[:, u + 1]
-                valid &= ~same[:, None] | (codes_j[None, :, u] <= codes_j[None, :, u + 1])
-        state_i, action_i = np.nonzero(valid)
-        batch = SwarmState(cells[state_i], ages[state_i], np.full(state_i.size, t, dtype=np.int64))
-        out = sim.step(batch, moves_j[action_i], clusters_j[action_i])
-        next_cells = np.sort(out.state.cells, axis=1)
-        keys = _keys(next_cells, out.state.ages, grid.n_cells, A)
-        uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-        cost = np.full((n, n_actions), np.inf)
-        cost[state_i, action_i] = out.cost
-        nxt = np.full((n, n_actions), -1, dtype=np.int64)
-        nxt[state_i, action_i] = inverse.ravel()
-        layers.append((cells, ages, cost, nxt))
-        cells, ages = next_cells[first], out.state.ages[first]
-    n_states = sum(layer[0].shape[0] for layer in layers) + cells.shape[0]
-
-    # ---- backward induction
-    value = np.zeros(cells.shape[0])
-    best = []
-    for _cells, _ages, cost, nxt in reversed(layers):
-        q = cost + np.where(nxt >= 0, value[np.maximum(nxt, 0)], np.inf)
-        a_star = q.argmin(axis=1)
-        value = q[np.arange(q.shape[0]), a_star]
-        best.append(a_star)
-    best.reverse()
-    total = float(value[0])
-
-    # ---- decode: follow the optimal actions, giving sorted positions back to the UAVs
-    actual = start.cells[0].copy()
-    index = 0
-    moves = np.empty((T, U), dtype=np.int64)
-    clusters = np.empty((T, U), dtype=np.int64)
-    for t in range(T):
-        perm = np.argsort(actual, kind="stable")  # actual[perm] == the sorted cells
-        a = best[t][index]
-        moves[t, perm] = moves_j[a]
-        clusters[t, perm] = clusters_j[a]
-        actual = grid.next_cell[actual, moves[t]]
-        index = layers[t][3][index, a]
-    plan = Plan(moves, clusters, instance_digest=instance.digest, meta={"method": "dp"})
+    joint = _joint_actions(U, C)
+    layers, n_last = _forward(sim, joint, max_transitions)
+    n_states = sum(layer[0].shape[0] for layer in layers) + n_last
+    total, best = _backward(layers, n_last)
+    plan = _decode(sim, joint, layers, best)
     objective = evaluate_plan(instance, plan).objective
     plan.meta["objective"] = objective
     bound = min(total / T, objective)
@@ -171,3 +114,86 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
         nodes=n_states,
         extra={"dp_value": total / T, "states": n_states, "joint_actions": n_actions},
     )
+
+
+def _valid_actions(grid, cells: np.ndarray, joint) -> np.ndarray:
+    """Legal joint actions of N states ``(N, nA)``, one order only among UAVs sharing a cell."""
+    moves_j, _, codes_j = joint
+    n_uavs = cells.shape[1]
+    valid = np.ones((cells.shape[0], moves_j.shape[0]), dtype=bool)
+    for u in range(n_uavs):
+        valid &= grid.legal[cells[:, u][:, None], moves_j[None, :, u]]
+        if u + 1 < n_uavs:
+            same = cells[:, u] == cells[:, u + 1]
+            valid &= ~same[:, None] | (codes_j[None, :, u] <= codes_j[None, :, u + 1])
+    return valid
+
+
+def _forward(sim: SwarmSimulator, joint, max_transitions: int):
+    """Reachable states of each frame and their transitions.
+
+    Returns the layers, per frame t ``(cells, ages, cost (N, nA), next index (N, nA))``
+    (states with their cells sorted: UAVs are interchangeable), and the number of states
+    after the last frame.
+    """
+    moves_j, clusters_j, _ = joint
+    n_actions = moves_j.shape[0]
+    grid, a_max = sim.instance.grid, sim.a_max
+    start = sim.reset(1)
+    cells = np.sort(start.cells, axis=1)
+    ages = start.ages
+    layers = []
+    used = 0
+    for t in range(sim.horizon):
+        n = cells.shape[0]
+        used += n * n_actions
+        if used > max_transitions:
+            raise AoiOptError(
+                f"instance too large for exact DP: over {max_transitions} transitions by"
+                f" frame {t} ({n} states x {n_actions} joint actions); solve it with the MILP (aoi_opt.milp)"
+            )
+        state_i, action_i = np.nonzero(_valid_actions(grid, cells, joint))
+        batch = SwarmState(cells[state_i], ages[state_i], np.full(state_i.size, t, dtype=np.int64))
+        out = sim.step(batch, moves_j[action_i], clusters_j[action_i])
+        next_cells = np.sort(out.state.cells, axis=1)
+        keys = _keys(next_cells, out.state.ages, grid.n_cells, a_max)
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        cost = np.full((n, n_actions), np.inf)
+        cost[state_i, action_i] = out.cost
+        nxt = np.full((n, n_actions), -1, dtype=np.int64)
+        nxt[state_i, action_i] = inverse.ravel()
+        layers.append((cells, ages, cost, nxt))
+        cells, ages = next_cells[first], out.state.ages[first]
+    return layers, cells.shape[0]
+
+
+def _backward(layers, n_last: int) -> tuple[float, list[np.ndarray]]:
+    """Backward induction: the optimal summed cost, and each frame's best action per state."""
+    value = np.zeros(n_last)
+    best = []
+    for _cells, _ages, cost, nxt in reversed(layers):
+        q = cost + np.where(nxt >= 0, value[np.maximum(nxt, 0)], np.inf)
+        a_star = q.argmin(axis=1)
+        value = q[np.arange(q.shape[0]), a_star]
+        best.append(a_star)
+    best.reverse()
+    return float(value[0]), best
+
+
+def _decode(sim: SwarmSimulator, joint, layers, best) -> Plan:
+    """Follow the optimal actions, giving the sorted positions back to the UAVs."""
+    moves_j, clusters_j, _ = joint
+    instance = sim.instance
+    actual = sim.reset(1).cells[0].copy()
+    index = 0
+    T, U = sim.horizon, sim.n_uavs
+    moves = np.empty((T, U), dtype=np.int64)
+    clusters = np.empty((T, U), dtype=np.int64)
+    for t in range(T):
+        perm = np.argsort(actual, kind="stable")  # actual[perm] == the sorted cells
+        a = best[t][index]
+        moves[t, perm] = moves_j[a]
+        clusters[t, perm] = clusters_j[a]
+        actual = instance.grid.next_cell[actual, moves[t]]
+        index = layers[t][3][index, a]
+    return Plan(moves, clusters, instance_digest=instance.digest, meta={"method": "dp"})

@@ -62,7 +62,7 @@ import numpy as np
 from .bounds import _cluster_dp
 from .errors import AoiOptError
 from .instance import Instance
-from .references import BOUND, ReferenceResult
+from .references import ReferenceResult
 
 __all__ = ["trajectory_lagrangian", "trajectory_bound", "lagrangian_potentials"]
 
@@ -209,20 +209,13 @@ def trajectory_bound(
         mu = np.maximum(0.0, mu + factor * (goal - value * s.horizon) / norm2 * grad)
         if time_limit is not None and time.perf_counter() - start >= time_limit:
             break
-    return ReferenceResult(
-        method="trajectory-bound",
-        status=BOUND,
-        objective=None,
-        bound=float(best),
-        gap=None,
-        plan=None,
-        solve_time_s=time.perf_counter() - start,
-        nodes=None,
-        extra={
-            "bound": "trajectory-lagrangian",
-            "iterations": done,
-            "multipliers": best_mu.tolist(),
-        },
+    return ReferenceResult.lower_bound(
+        "trajectory-bound",
+        float(best),
+        time.perf_counter() - start,
+        bound="trajectory-lagrangian",
+        iterations=done,
+        multipliers=best_mu.tolist(),
     )
 
 

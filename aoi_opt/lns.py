@@ -157,6 +157,60 @@ def reoptimise_window(
     return Plan(moves, clusters, instance_digest=instance.digest, meta=dict(plan.meta))
 
 
+def _check_search(window, stride, time_limit, window_time, max_passes) -> int:
+    """Check :func:`improve_plan`'s options; returns the stride (default ``window // 2``)."""
+    if int(window) != window or window < 1:
+        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
+    stride = max(1, int(window) // 2) if stride is None else stride
+    if int(stride) != stride or not 1 <= stride <= window:
+        raise AoiOptError(f"stride: got {stride!r}; must be an integer in [1, window = {window}]")
+    if time_limit is not None and not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds or None")
+    if not window_time > 0:
+        raise AoiOptError(f"window_time: got {window_time}; must be > 0 seconds")
+    if int(max_passes) != max_passes or max_passes < 1:
+        raise AoiOptError(f"max_passes: got {max_passes!r}; must be an integer >= 1")
+    return stride
+
+
+def _window_starts(horizon: int, window: int, stride: int) -> list[int]:
+    """First frames of the windows of one pass: every ``stride``, the last one flush with T."""
+    starts = list(range(0, max(horizon - window, 0) + 1, stride))
+    if starts[-1] + window < horizon:
+        starts.append(horizon - window)
+    return starts
+
+
+def _one_pass(instance, best, best_obj, starts, deadline, solve, count, progress):
+    """One pass of windows over the horizon: ``(best plan, its objective, out of time)``.
+
+    ``solve`` holds the window solves' options, ``count`` the running counts (updated).
+    """
+    for t0 in starts:
+        left = None if deadline is None else deadline - time.perf_counter()
+        if left is not None and left <= 0.5:
+            return best, best_obj, True
+        limit = solve["window_time"] if left is None else min(solve["window_time"], left)
+        candidate = reoptimise_window(
+            instance,
+            best,
+            t0,
+            solve["window"],
+            limit,
+            solve["rel_gap"],
+            solve["threads"],
+            plan_states(instance, best),
+        )
+        count["windows"] += 1
+        value = None if candidate is None else evaluate_plan(instance, candidate).objective
+        if value is not None and value < best_obj - 1e-12:
+            best, best_obj = candidate, value
+            count["improvements"] += 1
+        if progress is not None:
+            progress(count["passes"], t0, best_obj)
+    return best, best_obj, False
+
+
 def improve_plan(
     instance: Instance,
     plan: Plan,
@@ -200,48 +254,22 @@ def improve_plan(
         ``extra``: ``start_objective``, ``windows`` solved, ``improvements``, ``passes``.
     """
     start = time.perf_counter()
-    T = plan.horizon
-    if int(window) != window or window < 1:
-        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
-    stride = max(1, int(window) // 2) if stride is None else stride
-    if int(stride) != stride or not 1 <= stride <= window:
-        raise AoiOptError(f"stride: got {stride!r}; must be an integer in [1, window = {window}]")
-    if time_limit is not None and not time_limit > 0:
-        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds or None")
-    if not window_time > 0:
-        raise AoiOptError(f"window_time: got {window_time}; must be > 0 seconds")
-    if int(max_passes) != max_passes or max_passes < 1:
-        raise AoiOptError(f"max_passes: got {max_passes!r}; must be an integer >= 1")
+    stride = _check_search(window, stride, time_limit, window_time, max_passes)
     best = Plan(plan.moves, plan.clusters, instance.digest, dict(plan.meta))
     best_obj = evaluate_plan(instance, best).objective  # raises on an illegal plan
     start_obj = best_obj
-    starts = list(range(0, max(T - int(window), 0) + 1, int(stride)))
-    if starts[-1] + window < T:
-        starts.append(T - int(window))
-    windows = improvements = passes = 0
+    starts = _window_starts(plan.horizon, int(window), int(stride))
+    count = {"windows": 0, "improvements": 0, "passes": 0}
+    deadline = None if time_limit is None else start + time_limit
+    solve = {"window": window, "window_time": window_time, "rel_gap": rel_gap, "threads": threads}
     out_of_time = False
-    while passes < max_passes and not out_of_time:
-        passes += 1
-        improved = False
-        for t0 in starts:
-            left = None if time_limit is None else time_limit - (time.perf_counter() - start)
-            if left is not None and left <= 0.5:
-                out_of_time = True
-                break
-            limit = window_time if left is None else min(window_time, left)
-            candidate = reoptimise_window(
-                instance, best, t0, window, limit, rel_gap, threads, plan_states(instance, best)
-            )
-            windows += 1
-            if candidate is not None:
-                value = evaluate_plan(instance, candidate).objective
-                if value < best_obj - 1e-12:
-                    best, best_obj = candidate, value
-                    improvements += 1
-                    improved = True
-            if progress is not None:
-                progress(passes, t0, best_obj)
-        if not improved:
+    while count["passes"] < max_passes and not out_of_time:
+        count["passes"] += 1
+        before = count["improvements"]
+        best, best_obj, out_of_time = _one_pass(
+            instance, best, best_obj, starts, deadline, solve, count, progress
+        )
+        if count["improvements"] == before:
             break
     best.meta.update(method="lns", objective=best_obj, status=FEASIBLE)
     return ReferenceResult(
@@ -253,12 +281,5 @@ def improve_plan(
         plan=best,
         solve_time_s=time.perf_counter() - start,
         nodes=None,
-        extra={
-            "start_objective": start_obj,
-            "windows": windows,
-            "improvements": improvements,
-            "passes": passes,
-            "window": int(window),
-            "stride": int(stride),
-        },
+        extra={"start_objective": start_obj, **count, "window": int(window), "stride": int(stride)},
     )

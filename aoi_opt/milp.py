@@ -274,6 +274,247 @@ def estimate_size(instance: Instance, horizon: int | None = None) -> int:
 
 
 # ---------------------------------------------------------------------- build
+class _Layout:
+    """Where each block of variables lives: the index tables and, per column, its (t, ...)."""
+
+
+def _age_support(T: int, C: int, A: int, ages0: np.ndarray, fs: FreeStart | None) -> np.ndarray:
+    """``age_ok[t, k, a]``: age a possible for cluster k at frame t (after its update), t = 0..T."""
+    tt = np.arange(T + 1)[:, None, None]
+    aa = np.arange(A + 1)[None, None, :]
+    if fs is None:
+        never = np.minimum(ages0[None, :, None] + tt, A)
+        return ((aa >= 1) & (aa <= np.minimum(tt, A))) | (aa == never)
+    # from the allowed start ages: served -> 1, unserved -> min(a + 1, A)
+    age_ok = np.zeros((T + 1, C, A + 1), dtype=bool)
+    age_ok[0] = fs.ages
+    for t in range(1, T + 1):
+        age_ok[t, :, 1] = True
+        age_ok[t, :, 2:] |= age_ok[t - 1, :, 1:A]
+        age_ok[t, :, A] |= age_ok[t - 1, :, A]
+    return age_ok
+
+
+def _layout(grid, reach: np.ndarray, age_ok: np.ndarray, T: int, fs: FreeStart | None) -> _Layout:
+    """Columns of each block: n (moves), y (services per cell), s, q, r (ages), start state."""
+    C, A = age_ok.shape[1], age_ok.shape[2] - 1
+    n_cells = grid.n_cells
+    lay = _Layout()
+    src_all, mv_all = np.nonzero(grid.legal & grid.allowed[:, None])
+    col = 0
+    lay.n_index = np.full((T + 1, n_cells, N_MOVES), -1, dtype=np.int64)
+    for t in range(1, T + 1):  # edges leaving cells reachable at t - 1
+        keep = reach[src_all] <= t - 1
+        lay.n_index[t, src_all[keep], mv_all[keep]] = col + np.arange(keep.sum())
+        col += int(keep.sum())
+    lay.n_block = slice(0, col)
+    lay.y_index = np.full((T + 1, n_cells, C), -1, dtype=np.int64)
+    lay.ty, lay.cy = np.nonzero(
+        (np.arange(T + 1)[:, None] >= reach[None, :]) & (np.arange(T + 1) >= 1)[:, None]
+    )
+    size = lay.ty.size
+    lay.y_index[lay.ty, lay.cy, :] = col + np.arange(size * C).reshape(size, C)
+    lay.y_block = slice(col, col + size * C)
+    col = lay.y_block.stop
+    lay.s_index = np.full((T + 1, C), -1, dtype=np.int64)
+    lay.s_index[1:] = col + np.arange(T * C).reshape(T, C)
+    lay.s_block = slice(col, col + T * C)
+    col = lay.s_block.stop
+    # q[t, k, a], r[t, k, a] exist for ages a possible at t - 1
+    tq, lay.kq, lay.aq = np.nonzero(age_ok[:-1])
+    lay.tq = tq + 1
+    lay.q_index = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
+    lay.r_index = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
+    lay.q_index[lay.tq, lay.kq, lay.aq] = col + np.arange(tq.size)
+    lay.q_block = slice(col, col + tq.size)
+    col = lay.q_block.stop
+    lay.r_index[lay.tq, lay.kq, lay.aq] = col + np.arange(tq.size)
+    lay.r_block = slice(col, col + tq.size)
+    col = lay.r_block.stop
+    if fs is not None:  # the start state's columns: UAVs per start cell, one age per cluster
+        lay.v_cells = np.flatnonzero(fs.cells)
+        lay.v_block = slice(col, col + lay.v_cells.size)
+        col = lay.v_block.stop
+        lay.xk, lay.xa = np.nonzero(fs.ages)
+        lay.x_block = slice(col, col + lay.xk.size)
+        col = lay.x_block.stop
+    lay.n_vars = col
+    _column_tables(lay, grid)
+    return lay
+
+
+def _column_tables(lay: _Layout, grid) -> None:
+    """Per-column (t, cell, move) of the n block and (t, cell, cluster) of the y block."""
+    tn, srcn, mvn = np.nonzero(lay.n_index >= 0)
+    order = np.argsort(lay.n_index[tn, srcn, mvn])
+    lay.tn, lay.srcn, mvn = tn[order], srcn[order], mvn[order]
+    lay.dstn = grid.next_cell[lay.srcn, mvn]
+    ty3, cy3, ky3 = np.nonzero(lay.y_index >= 0)
+    order = np.argsort(lay.y_index[ty3, cy3, ky3])
+    lay.ty3, lay.cy3, lay.ky3 = ty3[order], cy3[order], ky3[order]
+    lay.jn = np.arange(lay.n_block.start, lay.n_block.stop)
+    lay.jy = np.arange(lay.y_block.start, lay.y_block.stop)
+    lay.jq = np.arange(lay.q_block.start, lay.q_block.stop)
+    lay.jr = np.arange(lay.r_block.start, lay.r_block.stop)
+
+
+class _Rows:
+    """The constraint matrix, built a group of rows at a time in COO pieces."""
+
+    def __init__(self):
+        self.rows, self.cols, self.vals, self.lo, self.hi = [], [], [], [], []
+        self.n_rows = 0
+
+    def add(self, count, lower, upper) -> int:
+        """``count`` new rows with bounds ``[lower, upper]``; returns the first row's index."""
+        self.lo.append(np.broadcast_to(np.asarray(lower, dtype=float), (count,)))
+        self.hi.append(np.broadcast_to(np.asarray(upper, dtype=float), (count,)))
+        first = self.n_rows
+        self.n_rows += count
+        return first
+
+    def put(self, r, c, v) -> None:
+        """Coefficients ``v`` at rows ``r`` and columns ``c``."""
+        self.rows.append(np.asarray(r, dtype=np.int64))
+        self.cols.append(np.asarray(c, dtype=np.int64))
+        self.vals.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
+
+    def matrix(self, n_vars: int):
+        """``(A, row_lo, row_hi)``, equality rows first, then the inequalities (the order cvxpy
+        hands HiGHS: the branch and bound is sensitive to row order, and this one proved
+        faster on the benchmark)."""
+        rows_a, cols_a = np.concatenate(self.rows), np.concatenate(self.cols)
+        if (rows_a < 0).any():  # pragma: no cover - a pruning bug, never an input error
+            raise RuntimeError("internal error: a constraint refers to a pruned row")
+        shape = (self.n_rows, n_vars)
+        A_mat = sp.csr_matrix((np.concatenate(self.vals), (rows_a, cols_a)), shape=shape)
+        row_lo, row_hi = np.concatenate(self.lo), np.concatenate(self.hi)
+        order = np.argsort(row_lo != row_hi, kind="stable")
+        return A_mat[order], row_lo[order], row_hi[order]
+
+
+def _flow_rows(rb: _Rows, lay: _Layout, reach, cells0, T, U, n_cells, fs) -> None:
+    """(1) Flow conservation: UAVs leaving cell c at frame t+1 = UAVs that arrived at t
+    (at t = 0: the UAVs that start there), for every cell reachable at t, t = 0..T-1."""
+    flow_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
+    tf, cf = np.nonzero(np.arange(T)[:, None] >= reach[None, :])
+    supply = np.where(tf == 0, np.bincount(cells0, minlength=n_cells)[cf], 0)
+    if fs is not None:
+        supply = np.zeros(tf.size)
+    first = rb.add(tf.size, supply, supply)
+    flow_row[tf, cf] = first + np.arange(tf.size)
+    if fs is not None:  # the UAVs that start in c leave it at frame 1; U of them in all
+        jv = np.arange(lay.v_block.start, lay.v_block.stop)
+        rb.put(flow_row[0, lay.v_cells], jv, -1.0)
+        first = rb.add(1, float(U), float(U))
+        rb.put(np.full(lay.v_cells.size, first), jv, 1.0)
+    rb.put(flow_row[lay.tn - 1, lay.srcn], lay.jn, 1.0)
+    arrive = lay.tn <= T - 1
+    rb.put(flow_row[lay.tn[arrive], lay.dstn[arrive]], lay.jn[arrive], -1.0)
+
+
+def _service_rows(rb: _Rows, lay: _Layout, T, U, C, n_cells) -> None:
+    """(2) The UAVs in cell c at frame t serve one cluster each; (3) a cluster is reset iff
+    some UAV serves it, ``s <= sum_c y <= U s``; (4) ``s[t, k] = sum_a q[t, k, a]``."""
+    serve_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
+    first = rb.add(lay.ty.size, 0.0, 0.0)
+    serve_row[lay.ty, lay.cy] = first + np.arange(lay.ty.size)
+    rb.put(serve_row[lay.ty3, lay.cy3], lay.jy, 1.0)
+    rb.put(serve_row[lay.tn, lay.dstn], lay.jn, -1.0)
+    ts, ks = np.nonzero(lay.s_index >= 0)
+    jsv = lay.s_index[ts, ks]
+    first = rb.add(ts.size, -np.inf, 0.0)  # s - sum_c y <= 0
+    rb.put(first + np.arange(ts.size), jsv, 1.0)
+    rb.put(first + (lay.ty3 - 1) * C + lay.ky3, lay.jy, -1.0)
+    first = rb.add(ts.size, 0.0, np.inf)  # U s - sum_c y >= 0
+    rb.put(first + np.arange(ts.size), jsv, float(U))
+    rb.put(first + (lay.ty3 - 1) * C + lay.ky3, lay.jy, -1.0)
+    first = rb.add(ts.size, 0.0, 0.0)
+    rb.put(first + np.arange(ts.size), jsv, 1.0)
+    rb.put(first + (lay.tq - 1) * C + lay.kq, lay.jq, -1.0)
+
+
+def _age_rows(rb: _Rows, lay: _Layout, T, C, A, fs) -> None:
+    """(5) Age flow: the unit of age a at t-1 leaves by q[t, k, a] + r[t, k, a]; it arrived at
+    t-1 by a service (a = 1) or an unserved transition (min(a' + 1, A) = a); at t = 1 it is
+    the initial age (or, with a free start, the start age the model picks)."""
+    tq, kq, aq, jq, jr = lay.tq, lay.kq, lay.aq, lay.jq, lay.jr
+    age_row = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
+    rhs = (tq == 1).astype(float) if fs is None else np.zeros(tq.size)
+    first = rb.add(tq.size, rhs, rhs)
+    age_row[tq, kq, aq] = first + np.arange(tq.size)
+    if fs is not None:  # the start age of each cluster feeds its age flow at frame 1
+        jx = np.arange(lay.x_block.start, lay.x_block.stop)
+        rb.put(age_row[1, lay.xk, lay.xa], jx, -1.0)
+        first = rb.add(C, 1.0, 1.0)  # one start age per cluster
+        rb.put(first + lay.xk, jx, 1.0)
+        capped = np.flatnonzero(fs.age_cap > 0)
+        if capped.size:  # at most age_cap[a] clusters start at age a
+            first = rb.add(capped.size, -np.inf, fs.age_cap[capped].astype(float))
+            pos = np.full(A + 1, -1)
+            pos[capped] = np.arange(capped.size)
+            keep = pos[lay.xa] >= 0
+            rb.put(first + pos[lay.xa[keep]], jx[keep], 1.0)
+    rb.put(age_row[tq, kq, aq], jq, 1.0)
+    rb.put(age_row[tq, kq, aq], jr, 1.0)
+    inner = tq <= T - 1
+    rb.put(age_row[tq[inner] + 1, kq[inner], 1], jq[inner], -1.0)
+    rb.put(age_row[tq[inner] + 1, kq[inner], np.minimum(aq[inner] + 1, A)], jr[inner], -1.0)
+
+
+def _end_rows(rb: _Rows, lay: _Layout, end_count: np.ndarray, T: int) -> None:
+    """(6) Terminal cells: ``end_count[c]`` UAVs arrive in cell c at frame T."""
+    last = lay.tn == T
+    first = rb.add(end_count.size, end_count, end_count)
+    rb.put(first + lay.dstn[last], lay.jn[last], 1.0)
+
+
+def _objective(instance, lay: _Layout, T, terminal_cost, end_cell_cost, fs) -> np.ndarray:
+    """Costs of the columns: mean over frames of AoI term + power term (+ window costs)."""
+    s = instance.scenario
+    A = s.a_max
+    w = instance.cluster_weights
+    power = instance.service_power * (s.zeta / s.devices)  # (n_cells, C): cost of one service
+    tq, kq, aq = lay.tq, lay.kq, lay.aq
+    c = np.zeros(lay.n_vars)
+    c[lay.y_block] = power[lay.cy3, lay.ky3] / T
+    c[lay.q_block] = w[kq] * 1.0 / T
+    c[lay.r_block] = w[kq] * np.minimum(aq + 1, A) / T
+    if terminal_cost is not None:  # the age after frame T: 1 if served, else min(a + 1, A)
+        tc = np.asarray(terminal_cost, dtype=float)
+        at_end = tq == T
+        c[lay.jq[at_end]] += tc[kq[at_end], 1] / T
+        c[lay.jr[at_end]] += tc[kq[at_end], np.minimum(aq[at_end] + 1, A)] / T
+    if end_cell_cost is not None:
+        last = lay.tn == T
+        c[lay.jn[last]] += np.asarray(end_cell_cost, dtype=float)[lay.dstn[last]] / T
+    if fs is not None:
+        c[lay.v_block] = fs.cell_cost[lay.v_cells] / T
+        c[lay.x_block] = fs.age_cost[lay.xk, lay.xa] / T
+    return c
+
+
+def _column_bounds(lay: _Layout, U: int, relax: bool, binary_ages: bool, fs):
+    """``(col_lo, col_hi, integer, blocks)`` of the columns."""
+    col_lo = np.zeros(lay.n_vars)
+    col_hi = np.ones(lay.n_vars)
+    col_hi[lay.n_block] = U
+    col_hi[lay.y_block] = U
+    integer = np.zeros(lay.n_vars, dtype=bool)
+    blocks = {"n": lay.n_block, "y": lay.y_block, "s": lay.s_block}
+    blocks.update(q=lay.q_block, r=lay.r_block)
+    if fs is not None:
+        col_hi[lay.v_block] = U
+        blocks.update(start_cells=lay.v_block, start_ages=lay.x_block)
+    if not relax:
+        integer[lay.n_block] = integer[lay.y_block] = integer[lay.s_block] = True
+        if fs is not None:
+            integer[lay.v_block] = integer[lay.x_block] = True
+        if binary_ages:
+            integer[lay.q_block] = integer[lay.r_block] = True
+    return col_lo, col_hi, integer, blocks
+
+
 def build_model(
     instance: Instance,
     relax: bool = False,
@@ -323,211 +564,21 @@ def build_model(
     grid = instance.grid
     cells0, ages0, T, full = _check_window(instance, start_cells, ages0, horizon)
     end_count = _check_end(instance, end_cells, terminal_cost)
-    full = full and end_count is None and terminal_cost is None
-    full = full and end_cell_cost is None and free_start is None
-    U, C, A = s.uavs, s.n_clusters, s.a_max
-    n_cells = grid.n_cells
-    w = instance.cluster_weights
-    power = instance.service_power * (s.zeta / s.devices)  # (n_cells, C): cost of one service
-
-    # ---- data: legal edges, the frame each cell becomes reachable, reachable ages
-    fs = free_start
+    full = full and all(x is None for x in (end_count, terminal_cost, end_cell_cost, free_start))
+    U, C, A, fs = s.uavs, s.n_clusters, s.a_max, free_start
+    # the frame each cell becomes reachable, the ages possible at each frame, the columns
     reach = grid.steps_from(cells0 if fs is None else np.flatnonzero(fs.cells))
-    src_all, mv_all = np.nonzero(grid.legal & grid.allowed[:, None])
-    # age_ok[t, k, a]: age a possible at frame t (after its update), t = 0..T
-    tt = np.arange(T + 1)[:, None, None]
-    aa = np.arange(A + 1)[None, None, :]
-    if fs is None:
-        never = np.minimum(ages0[None, :, None] + tt, A)
-        age_ok = ((aa >= 1) & (aa <= np.minimum(tt, A))) | (aa == never)
-    else:  # from the allowed start ages: served -> 1, unserved -> min(a + 1, A)
-        age_ok = np.zeros((T + 1, C, A + 1), dtype=bool)
-        age_ok[0] = fs.ages
-        for t in range(1, T + 1):
-            age_ok[t, :, 1] = True
-            age_ok[t, :, 2:] |= age_ok[t - 1, :, 1:A]
-            age_ok[t, :, A] |= age_ok[t - 1, :, A]
-
-    # ---- variables: columns of each block
-    col = 0
-    n_index = np.full((T + 1, n_cells, N_MOVES), -1, dtype=np.int64)
-    for t in range(1, T + 1):  # edges leaving cells reachable at t - 1
-        keep = reach[src_all] <= t - 1
-        n_index[t, src_all[keep], mv_all[keep]] = col + np.arange(keep.sum())
-        col += int(keep.sum())
-    n_block = slice(0, col)
-    y_index = np.full((T + 1, n_cells, C), -1, dtype=np.int64)
-    ty, cy = np.nonzero(
-        (np.arange(T + 1)[:, None] >= reach[None, :]) & (np.arange(T + 1) >= 1)[:, None]
-    )
-    y_index[ty, cy, :] = col + np.arange(ty.size * C).reshape(ty.size, C)
-    y_block = slice(col, col + ty.size * C)
-    col = y_block.stop
-    s_index = np.full((T + 1, C), -1, dtype=np.int64)
-    s_index[1:] = col + np.arange(T * C).reshape(T, C)
-    s_block = slice(col, col + T * C)
-    col = s_block.stop
-    # q[t, k, a], r[t, k, a] exist for ages a possible at t - 1
-    tq, kq, aq = np.nonzero(age_ok[:-1])
-    tq = tq + 1
-    q_index = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
-    r_index = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
-    q_index[tq, kq, aq] = col + np.arange(tq.size)
-    q_block = slice(col, col + tq.size)
-    col = q_block.stop
-    r_index[tq, kq, aq] = col + np.arange(tq.size)
-    r_block = slice(col, col + tq.size)
-    col = r_block.stop
-    if fs is not None:  # the start state's columns: UAVs per start cell, one age per cluster
-        v_cells = np.flatnonzero(fs.cells)
-        v_block = slice(col, col + v_cells.size)
-        col = v_block.stop
-        xk, xa = np.nonzero(fs.ages)
-        x_block = slice(col, col + xk.size)
-        col = x_block.stop
-    n_vars = col
-
-    # per-column index tables of the n and y blocks
-    tn, srcn, mvn = np.nonzero(n_index >= 0)
-    order = np.argsort(n_index[tn, srcn, mvn])
-    tn, srcn, mvn = tn[order], srcn[order], mvn[order]
-    dstn = grid.next_cell[srcn, mvn]
-    ty3, cy3, ky3 = np.nonzero(y_index >= 0)
-    order = np.argsort(y_index[ty3, cy3, ky3])
-    ty3, cy3, ky3 = ty3[order], cy3[order], ky3[order]
-    jn = np.arange(n_block.start, n_block.stop)
-    jy = np.arange(y_block.start, y_block.stop)
-    jq = np.arange(q_block.start, q_block.stop)
-    jr = np.arange(r_block.start, r_block.stop)
-
-    rows, cols, vals, lo, hi = [], [], [], [], []
-    n_rows = 0
-
-    def add_rows(count, lower, upper):
-        nonlocal n_rows
-        lo.append(np.broadcast_to(np.asarray(lower, dtype=float), (count,)))
-        hi.append(np.broadcast_to(np.asarray(upper, dtype=float), (count,)))
-        first = n_rows
-        n_rows += count
-        return first
-
-    def put(r, c, v):
-        rows.append(np.asarray(r, dtype=np.int64))
-        cols.append(np.asarray(c, dtype=np.int64))
-        vals.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
-
-    # ---- constraints
-    # (1) Flow conservation: UAVs leaving cell c at frame t+1 = UAVs that arrived at t
-    #     (at t = 0: the UAVs that start there), for every cell reachable at t, t = 0..T-1.
-    flow_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
-    tf, cf = np.nonzero(np.arange(T)[:, None] >= reach[None, :])
-    supply = np.where(tf == 0, np.bincount(cells0, minlength=n_cells)[cf], 0)
-    if fs is not None:
-        supply = np.zeros(tf.size)
-    first = add_rows(tf.size, supply, supply)
-    flow_row[tf, cf] = first + np.arange(tf.size)
-    if fs is not None:  # the UAVs that start in c leave it at frame 1; U of them in all
-        put(flow_row[0, v_cells], np.arange(v_block.start, v_block.stop), -1.0)
-        first = add_rows(1, float(U), float(U))
-        put(np.full(v_cells.size, first), np.arange(v_block.start, v_block.stop), 1.0)
-    put(flow_row[tn - 1, srcn], jn, 1.0)
-    arrive = tn <= T - 1
-    put(flow_row[tn[arrive], dstn[arrive]], jn[arrive], -1.0)
-    # (2) Services: the UAVs in cell c at frame t serve one cluster each.
-    serve_row = np.full((T + 1, n_cells), -1, dtype=np.int64)
-    first = add_rows(ty.size, 0.0, 0.0)
-    serve_row[ty, cy] = first + np.arange(ty.size)
-    put(serve_row[ty3, cy3], jy, 1.0)
-    put(serve_row[tn, dstn], jn, -1.0)
-    # (3) A cluster is reset iff some UAV serves it: s <= sum_c y <= U s.
-    ts, ks = np.nonzero(s_index >= 0)
-    jsv = s_index[ts, ks]
-    first = add_rows(ts.size, -np.inf, 0.0)  # s - sum_c y <= 0
-    put(first + np.arange(ts.size), jsv, 1.0)
-    put(first + (ty3 - 1) * C + ky3, jy, -1.0)
-    first = add_rows(ts.size, 0.0, np.inf)  # U s - sum_c y >= 0
-    put(first + np.arange(ts.size), jsv, float(U))
-    put(first + (ty3 - 1) * C + ky3, jy, -1.0)
-    # (4) s is the flow of served transitions: s[t, k] = sum_a q[t, k, a].
-    first = add_rows(ts.size, 0.0, 0.0)
-    put(first + np.arange(ts.size), jsv, 1.0)
-    put(first + (tq - 1) * C + kq, jq, -1.0)
-    # (5) Age flow: the unit of age a at t-1 leaves by q[t, k, a] + r[t, k, a]; it arrived at
-    #     t-1 by a service (a = 1) or an unserved transition (min(a' + 1, A) = a); at t = 1
-    #     it is the initial age.
-    age_row = np.full((T + 1, C, A + 1), -1, dtype=np.int64)
-    rhs = (tq == 1).astype(float) if fs is None else np.zeros(tq.size)
-    first = add_rows(tq.size, rhs, rhs)
-    age_row[tq, kq, aq] = first + np.arange(tq.size)
-    if fs is not None:  # the start age of each cluster feeds its age flow at frame 1
-        jx = np.arange(x_block.start, x_block.stop)
-        put(age_row[1, xk, xa], jx, -1.0)
-        first = add_rows(C, 1.0, 1.0)  # one start age per cluster
-        put(first + xk, jx, 1.0)
-        capped = np.flatnonzero(fs.age_cap > 0)
-        if capped.size:  # at most age_cap[a] clusters start at age a
-            first = add_rows(capped.size, -np.inf, fs.age_cap[capped].astype(float))
-            pos = np.full(A + 1, -1)
-            pos[capped] = np.arange(capped.size)
-            keep = pos[xa] >= 0
-            put(first + pos[xa[keep]], jx[keep], 1.0)
-    put(age_row[tq, kq, aq], jq, 1.0)
-    put(age_row[tq, kq, aq], jr, 1.0)
-    inner = tq <= T - 1
-    put(age_row[tq[inner] + 1, kq[inner], 1], jq[inner], -1.0)
-    put(age_row[tq[inner] + 1, kq[inner], np.minimum(aq[inner] + 1, A)], jr[inner], -1.0)
-
-    # (6) Optional terminal cells: the UAVs arriving in each cell at frame T.
-    if end_count is not None:
-        last = tn == T
-        first = add_rows(n_cells, end_count, end_count)
-        put(first + dstn[last], jn[last], 1.0)
-
-    rows_a, cols_a = np.concatenate(rows), np.concatenate(cols)
-    if (rows_a < 0).any():  # pragma: no cover - a pruning bug, never an input error
-        raise RuntimeError("internal error: a constraint refers to a pruned row")
-    A_mat = sp.csr_matrix((np.concatenate(vals), (rows_a, cols_a)), shape=(n_rows, n_vars))
-    row_lo, row_hi = np.concatenate(lo), np.concatenate(hi)
-    # Equality rows first, then the inequalities (the order cvxpy hands HiGHS): the branch
-    # and bound is sensitive to row order, and this one proved faster on the benchmark.
-    order = np.argsort(row_lo != row_hi, kind="stable")
-    A_mat, row_lo, row_hi = A_mat[order], row_lo[order], row_hi[order]
-
-    # ---- objective: mean over frames of AoI term + power term
-    c = np.zeros(n_vars)
-    c[y_block] = power[cy3, ky3] / T
-    c[q_block] = w[kq] * 1.0 / T
-    c[r_block] = w[kq] * np.minimum(aq + 1, A) / T
-    if terminal_cost is not None:  # the age after frame T: 1 if served, else min(a + 1, A)
-        tc = np.asarray(terminal_cost, dtype=float)
-        at_end = tq == T
-        c[jq[at_end]] += tc[kq[at_end], 1] / T
-        c[jr[at_end]] += tc[kq[at_end], np.minimum(aq[at_end] + 1, A)] / T
-    if end_cell_cost is not None:
-        last = tn == T
-        c[jn[last]] += np.asarray(end_cell_cost, dtype=float)[dstn[last]] / T
-    if fs is not None:
-        c[v_block] = fs.cell_cost[v_cells] / T
-        c[x_block] = fs.age_cost[xk, xa] / T
-
-    # ---- bounds and integrality
-    col_lo = np.zeros(n_vars)
-    col_hi = np.ones(n_vars)
-    col_hi[n_block] = U
-    col_hi[y_block] = U
-    integer = np.zeros(n_vars, dtype=bool)
-    blocks = {"n": n_block, "y": y_block, "s": s_block, "q": q_block, "r": r_block}
-    if fs is not None:
-        col_hi[v_block] = U
-        blocks.update(start_cells=v_block, start_ages=x_block)
-    if not relax:
-        integer[n_block] = integer[y_block] = integer[s_block] = True
-        if fs is not None:
-            integer[v_block] = integer[x_block] = True
-        if binary_ages:
-            integer[q_block] = integer[r_block] = True
+    lay = _layout(grid, reach, _age_support(T, C, A, ages0, fs), T, fs)
+    rb = _Rows()
+    _flow_rows(rb, lay, reach, cells0, T, U, grid.n_cells, fs)
+    _service_rows(rb, lay, T, U, C, grid.n_cells)
+    _age_rows(rb, lay, T, C, A, fs)
+    if end_count is not None:  # (6) terminal cells: the UAVs arriving in each cell at frame T
+        _end_rows(rb, lay, end_count, T)
+    A_mat, row_lo, row_hi = rb.matrix(lay.n_vars)
+    col_lo, col_hi, integer, blocks = _column_bounds(lay, U, relax, binary_ages, fs)
     return MilpModel(
-        c=c,
+        c=_objective(instance, lay, T, terminal_cost, end_cell_cost, fs),
         offset=0.0,
         A=A_mat,
         row_lo=row_lo,
@@ -536,11 +587,7 @@ def build_model(
         col_hi=col_hi,
         integer=integer,
         blocks=blocks,
-        n_index=n_index,
-        y_index=y_index,
-        s_index=s_index,
-        q_index=q_index,
-        r_index=r_index,
+        **{f"{block}_index": getattr(lay, f"{block}_index") for block in "nysqr"},
         start_cells=cells0,
         ages0=ages0,
         horizon=T,
@@ -882,20 +929,8 @@ def solve_milp(
         legal plan of the instance.
     """
     t0 = time.perf_counter()
-    if backend not in ("highs", "cvxpy"):
-        raise AoiOptError(f"backend: got {backend!r}; allowed: 'highs', 'cvxpy'")
-    if time_limit is not None and not time_limit > 0:
-        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
-    if not (rel_gap >= 0 and abs_gap >= 0):
-        raise AoiOptError("rel_gap and abs_gap must be >= 0")
-    if int(threads) < 1:
-        raise AoiOptError(f"threads: got {threads}; must be >= 1")
+    options = _milp_options(time_limit, rel_gap, abs_gap, threads, backend)
     _refuse(instance, max_variables, "MILP", window.get("horizon"))
-    options = {"mip_rel_gap": float(rel_gap), "mip_abs_gap": float(abs_gap)}
-    options["threads"] = int(threads)
-    if time_limit is not None:
-        options["time_limit"] = float(time_limit)
-
     warm_start = _warm_start_plan(instance, warm_start, backend, window)
     if backend == "cvxpy":
         if warm_start is not None:
@@ -906,33 +941,49 @@ def solve_milp(
     h = _highs(model, options, verbose)
     extra = {"backend": "highs", "warm_start": warm_start is not None}
     if warm_start is not None:
-        import highspy
+        extra["warm_start_objective"] = _set_incumbent(h, instance, model, warm_start)
+    return _finish(instance, model, "milp", *_run_highs(h, extra), t0, extra)
 
-        x0 = encode_plan(instance, model, warm_start)
-        sol = highspy.HighsSolution()
-        sol.col_value = list(x0)
-        sol.value_valid = True
-        h.setSolution(sol)
-        extra["warm_start_objective"] = model.objective_of(x0)
+
+def _run_highs(h, extra: dict):
+    """Run HiGHS: ``(status text, solution or None, dual bound, nodes)``; the time in ``extra``."""
     _reset_threads()
     t_solve = time.perf_counter()
     h.run()
     extra["solver_time_s"] = time.perf_counter() - t_solve
     info = h.getInfo()
-    status_text = h.getModelStatus().name
     has_x = info.primal_solution_status == 2  # kSolutionStatusFeasible
     x = np.asarray(h.getSolution().col_value) if has_x else None
-    return _finish(
-        instance,
-        model,
-        "milp",
-        status_text,
-        x,
-        info.mip_dual_bound,
-        int(info.mip_node_count),
-        t0,
-        extra,
-    )
+    return h.getModelStatus().name, x, info.mip_dual_bound, int(info.mip_node_count)
+
+
+def _milp_options(time_limit, rel_gap, abs_gap, threads, backend) -> dict:
+    """HiGHS options of :func:`solve_milp`'s arguments, each checked."""
+    if backend not in ("highs", "cvxpy"):
+        raise AoiOptError(f"backend: got {backend!r}; allowed: 'highs', 'cvxpy'")
+    if time_limit is not None and not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    if not (rel_gap >= 0 and abs_gap >= 0):
+        raise AoiOptError("rel_gap and abs_gap must be >= 0")
+    if int(threads) < 1:
+        raise AoiOptError(f"threads: got {threads}; must be >= 1")
+    options = {"mip_rel_gap": float(rel_gap), "mip_abs_gap": float(abs_gap)}
+    options["threads"] = int(threads)
+    if time_limit is not None:
+        options["time_limit"] = float(time_limit)
+    return options
+
+
+def _set_incumbent(h, instance: Instance, model: MilpModel, plan: Plan) -> float:
+    """Hand ``plan`` to HiGHS as its first incumbent; returns its model objective."""
+    import highspy
+
+    x0 = encode_plan(instance, model, plan)
+    sol = highspy.HighsSolution()
+    sol.col_value = list(x0)
+    sol.value_valid = True
+    h.setSolution(sol)
+    return model.objective_of(x0)
 
 
 def _warm_start_plan(instance: Instance, warm_start, backend: str, window: dict) -> Plan | None:

@@ -97,6 +97,24 @@ class ReferenceResult:
         if (self.plan is None) != (self.objective is None):
             raise ValueError("a result has an objective exactly when it has a plan")
 
+    @classmethod
+    def lower_bound(
+        cls, method: str, bound: float, solve_time_s: float, /, **extra
+    ) -> ReferenceResult:
+        """A result that proves ``bound`` (status ``"bound"``) and holds no plan; ``extra``
+        takes any keyword (``bound`` too: the kind of bound, as the bounds name it)."""
+        return cls(
+            method=method,
+            status=BOUND,
+            objective=None,
+            bound=float(bound),
+            gap=None,
+            plan=None,
+            solve_time_s=solve_time_s,
+            nodes=None,
+            extra=extra,
+        )
+
     def to_dict(self) -> dict:
         """JSON-ready summary; the plan is included as its file body (or None)."""
         return {

@@ -65,7 +65,7 @@ from .errors import AoiOptError
 from .instance import Instance
 from .lagrangian import lagrangian_potentials, trajectory_bound, trajectory_lagrangian
 from .milp import FreeStart, _highs, _reset_threads, build_model
-from .references import BOUND, ReferenceResult
+from .references import ReferenceResult
 
 __all__ = ["window_cuts", "start_states", "window_bound"]
 
@@ -112,6 +112,25 @@ def _window_value(model, time_limit, rel_gap, threads):
     return (float(dual) + model.offset) * model.horizon, status
 
 
+def _window_model(instance: Instance, t0: int, t1: int, reach, age_value, cell_value):
+    """The MILP of frames ``t0..t1``: a free start priced by the potentials (after the first
+    window) and the potentials' costs at its end (before the last)."""
+    kw = {"horizon": t1 - t0}
+    if t1 < instance.scenario.horizon:
+        kw["terminal_cost"] = age_value[t1]
+        kw["end_cell_cost"] = np.where(np.isfinite(cell_value[t1]), cell_value[t1], 0.0)
+    if t0 > 0:
+        kw["free_start"] = start_states(instance, t0, reach, (age_value[t0], cell_value[t0]))
+    return build_model(instance, **kw)
+
+
+def _check_options(window, time_limit) -> None:
+    if int(window) != window or window < 1:
+        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
+    if time_limit is not None and not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+
+
 def window_bound(
     instance: Instance,
     window: int = 6,
@@ -152,34 +171,23 @@ def window_bound(
     """
     start = time.perf_counter()
     s = instance.scenario
-    if int(window) != window or window < 1:
-        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
-    if time_limit is not None and not time_limit > 0:
-        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    _check_options(window, time_limit)
     if multipliers is None:
-        multipliers = np.asarray(
-            trajectory_bound(instance, iterations=iterations, target=target).extra["multipliers"]
-        )
+        multipliers = trajectory_bound(instance, iterations=iterations, target=target).extra[
+            "multipliers"
+        ]
     mu = np.asarray(multipliers, dtype=float)
     lag = trajectory_lagrangian(instance, mu)
     age_value, cell_value = lagrangian_potentials(instance, mu)
-
     reach = instance.grid.steps_from(instance.start_flat)
     cuts = window_cuts(s.horizon, int(window))
     m = len(cuts) - 1
     total, rows = 0.0, []
     for i in range(m):
         t0, t1 = cuts[i], cuts[i + 1]
-        kw = {"horizon": t1 - t0}
-        if t1 < s.horizon:
-            kw["terminal_cost"] = age_value[t1]
-            kw["end_cell_cost"] = np.where(np.isfinite(cell_value[t1]), cell_value[t1], 0.0)
-        if i > 0:
-            kw["free_start"] = start_states(instance, t0, reach, (age_value[t0], cell_value[t0]))
-        model = build_model(instance, **kw)
-        left = None
-        if time_limit is not None:
-            left = (time_limit - (time.perf_counter() - start)) / (m - i)
+        model = _window_model(instance, t0, t1, reach, age_value, cell_value)
+        used = time.perf_counter() - start
+        left = None if time_limit is None else (time_limit - used) / (m - i)
         value, status = _window_value(model, left, rel_gap, threads)
         # The Lagrangian's share of the window is a proven bound on M_i too (docstring); a
         # solver stopped before its root LP may prove less.
@@ -191,19 +199,12 @@ def window_bound(
         rows.append({"frames": [t0, t1], "value": value / s.horizon, "status": status})
         if progress is not None:
             progress(i, m, total / s.horizon)
-    return ReferenceResult(
-        method="window-bound",
-        status=BOUND,
-        objective=None,
-        bound=float(total / s.horizon),
-        gap=None,
-        plan=None,
-        solve_time_s=time.perf_counter() - start,
-        nodes=None,
-        extra={
-            "bound": "window-decomposition",
-            "lagrangian": lag,
-            "windows": rows,
-            "window": int(window),
-        },
+    return ReferenceResult.lower_bound(
+        "window-bound",
+        float(total / s.horizon),
+        time.perf_counter() - start,
+        bound="window-decomposition",
+        lagrangian=lag,
+        windows=rows,
+        window=int(window),
     )

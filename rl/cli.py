@@ -62,6 +62,14 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _config_flags(g, rows, docs: dict, defaults) -> None:
+    """One flag per row ``(flag, TrainConfig field, type, metavar, default)``; the help is the
+    field's doc and its default."""
+    for flag, name, kind, metavar, default in rows:
+        help_text = f"{docs[name]} (default: {getattr(defaults, name)})"
+        g.add_argument(flag, type=kind, default=default, metavar=metavar, help=help_text)
+
+
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``aoi-opt train``."""
     docs = TrainConfig.field_docs()
@@ -70,27 +78,12 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--scheme", choices=SCHEMES, default=None, help="learning scheme (required unless --resume)"
     )
-    g.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=None,
-        metavar="N",
-        help=f"{docs['episodes']} (default: {d.episodes})",
-    )
-    g.add_argument(
-        "--envs",
-        type=positive_int,
-        default=d.envs,
-        metavar="B",
-        help=f"{docs['envs']} (default: {d.envs})",
-    )
-    g.add_argument(
-        "--train-seed",
-        type=nonnegative_int,
-        default=d.seed,
-        metavar="S",
-        help=f"{docs['seed']} (default: {d.seed})",
-    )
+    rows = [
+        ("--episodes", "episodes", positive_int, "N", None),  # None: the checkpoint's on resume
+        ("--envs", "envs", positive_int, "B", d.envs),
+        ("--train-seed", "seed", nonnegative_int, "S", d.seed),
+    ]
+    _config_flags(g, rows, docs, d)
     g.add_argument(
         "--train-seeds",
         type=_seed_list,
@@ -100,34 +93,13 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         "with its own replay, streams, metrics and checkpoints under OUT/seed-S "
         "(replaces --train-seed)",
     )
-    g.add_argument(
-        "--eval-every",
-        type=nonnegative_int,
-        default=d.eval_every,
-        metavar="N",
-        help=f"{docs['eval_every']} (default: {d.eval_every})",
-    )
-    g.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=d.eval_episodes,
-        metavar="N",
-        help=f"{docs['eval_episodes']} (default: {d.eval_episodes})",
-    )
-    g.add_argument(
-        "--eval-seed",
-        type=nonnegative_int,
-        default=d.eval_seed,
-        metavar="S",
-        help=f"{docs['eval_seed']} (default: {d.eval_seed})",
-    )
-    g.add_argument(
-        "--checkpoint-every",
-        type=nonnegative_int,
-        default=d.checkpoint_every,
-        metavar="N",
-        help=f"{docs['checkpoint_every']} (default: {d.checkpoint_every})",
-    )
+    rows = [
+        ("--eval-every", "eval_every", nonnegative_int, "N", d.eval_every),
+        ("--eval-episodes", "eval_episodes", positive_int, "N", d.eval_episodes),
+        ("--eval-seed", "eval_seed", nonnegative_int, "S", d.eval_seed),
+        ("--checkpoint-every", "checkpoint_every", nonnegative_int, "N", d.checkpoint_every),
+    ]
+    _config_flags(g, rows, docs, d)
     g.add_argument(
         "--out",
         default=None,
@@ -140,13 +112,14 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue from DIR/checkpoint.pt (--episodes may raise the budget)",
     )
-    g.add_argument(
-        "--threads",
-        type=positive_int,
-        default=d.threads,
-        metavar="N",
-        help=f"{docs['threads']} (default: {d.threads})",
-    )
+    _config_flags(g, [("--threads", "threads", positive_int, "N", d.threads)], docs, d)
+    _add_device_arguments(g, docs, d)
+    _add_dqn_arguments(p)
+    add_instance_arguments(p)
+
+
+def _add_device_arguments(g, docs: dict, d) -> None:
+    """Device, action-space limit, progress and output format of ``aoi-opt train``."""
     g.add_argument(
         "--device",
         default=d.device,
@@ -167,8 +140,6 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         help="progress bar on stderr (default: when stderr is a terminal)",
     )
     g.add_argument("--json", action="store_true", help="print the final summary as JSON")
-    _add_dqn_arguments(p)
-    add_instance_arguments(p)
 
 
 def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:

@@ -348,6 +348,13 @@ class LocalExecutor:
         everyone: list[_Worker] = []
         sel = selectors.DefaultSelector()
         interrupted = False
+
+        def drop(worker: _Worker) -> None:  # stop it and forget it (a new one may start)
+            worker.job = None
+            sel.unregister(worker.proc.stdout)
+            everyone.remove(worker)
+            worker.stop()
+
         try:
             while queue or len(everyone) > len(idle):
                 while queue and (idle or len(everyone) < self.jobs):
@@ -362,19 +369,14 @@ class LocalExecutor:
                         worker.send(job, Path(cell_dir))
                     except OSError:  # it died while idle: the job never reached it
                         queue.insert(0, job)
-                        worker.job = None
-                        sel.unregister(worker.proc.stdout)
-                        everyone.remove(worker)
-                        worker.stop()
+                        drop(worker)
                 for key, _ in sel.select():
                     worker = key.data
                     job, paths = worker.job, worker.paths
                     answer = _answer(worker.proc.stdout.readline())
                     if job is None:  # an idle worker ended (killed from outside): drop it
-                        sel.unregister(worker.proc.stdout)
-                        everyone.remove(worker)
                         idle.remove(worker)
-                        worker.stop()
+                        drop(worker)
                         continue
                     if answer.get("interrupted"):
                         interrupted = True
@@ -386,28 +388,28 @@ class LocalExecutor:
                         yield from zip(job, records, strict=True)
                         continue
                     # It died, or answered without valid records: drop it (a new one starts).
-                    sel.unregister(worker.proc.stdout)
-                    everyone.remove(worker)
-                    worker.job = None
-                    worker.stop()
-                    status = worker.proc.returncode
-                    if status == INTERRUPTED_STATUS:
+                    drop(worker)
+                    if worker.proc.returncode == INTERRUPTED_STATUS:
                         interrupted = True
                         break
-                    wall = time.perf_counter() - worker.t0
-                    for cell, path, record in zip(job, paths, records, strict=True):
-                        if record is None:
-                            why = (
-                                _death(status) if not answer else f"wrote no valid record to {path}"
-                            )
-                            record = failed_record(cell, WorkerDied(why), wall)
-                        yield cell, record
+                    yield from _lost_records(worker, job, paths, records, answer)
                 if interrupted:
                     raise KeyboardInterrupt
         finally:
             sel.close()
             for worker in everyone:
                 worker.stop()
+
+
+def _lost_records(worker, job, paths, records, answer) -> Iterator[tuple[Cell, dict]]:
+    """``(cell, record)`` of a job whose worker was dropped: a failed record where none came."""
+    status = worker.proc.returncode
+    wall = time.perf_counter() - worker.t0
+    for cell, path, record in zip(job, paths, records, strict=True):
+        if record is None:
+            why = _death(status) if not answer else f"wrote no valid record to {path}"
+            record = failed_record(cell, WorkerDied(why), wall)
+        yield cell, record
 
 
 def _answer(line: str) -> dict:
