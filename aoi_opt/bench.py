@@ -233,7 +233,7 @@ def bench_policy(
 
 # ---------------------------------------------------------------------- command
 def _arguments(p: argparse.ArgumentParser) -> None:
-    from .cli import nonnegative_int, positive_int
+    from .cli import add_episode_arguments
     from .registry import policy_names
 
     p.add_argument(
@@ -258,30 +258,17 @@ def _arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--id", action="append", default=[], metavar="ID", help="only this instance (repeatable)"
     )
-    p.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=100,
-        metavar="N",
-        help="episodes per instance (default: 100)",
-    )
-    p.add_argument(
-        "--policy-seed",
-        type=nonnegative_int,
-        default=0,
-        metavar="S",
-        help="seed of the policy's generator (default: 0)",
-    )
+    add_episode_arguments(p, "episodes per instance", batch=False)
     p.add_argument("--json", action="store_true", help="print one JSON result record")
 
 
 def _run(args: argparse.Namespace) -> int:
     import sys
 
-    from .cli import _policy_options, print_json
+    from .cli import policy_options, print_json
     from .results import fmt
 
-    options = _policy_options(args.option)
+    options = policy_options(args.option)
     report = (
         None
         if args.json or not sys.stderr.isatty()

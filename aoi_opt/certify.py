@@ -193,22 +193,18 @@ class _Certificate:
         meta = dict(self.plan.meta)
         meta.update(method=self.plan_method, objective=self.objective, bound=best_bound)
         final = Plan(self.plan.moves, self.plan.clusters, self.instance.digest, meta)
-        return ReferenceResult(
-            method="certify",
-            status=status,
-            objective=self.objective,
-            bound=float(best_bound),
-            gap=gap,
-            plan=final,
-            solve_time_s=time.perf_counter() - self.start,
-            nodes=None,
-            extra={
-                "plan_method": self.plan_method,
-                "bound_method": self.bound_method,
-                "steps": self.steps,
-                "interrupted": self.interrupted,
-                "time_limit": float(self.time_limit),
-            },
+        return ReferenceResult.solved(
+            "certify",
+            status,
+            final,
+            self.objective,
+            float(best_bound),
+            time.perf_counter() - self.start,
+            plan_method=self.plan_method,
+            bound_method=self.bound_method,
+            steps=self.steps,
+            interrupted=self.interrupted,
+            time_limit=float(self.time_limit),
         )
 
 

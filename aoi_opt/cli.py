@@ -72,6 +72,8 @@ __all__ = [
     "output_path",
     "check_not_an_input",
     "print_json",
+    "add_episode_arguments",
+    "policy_options",
 ]
 
 PROG = "aoi-opt"
@@ -287,6 +289,30 @@ def instance_from_args(args: argparse.Namespace) -> Instance:
 
 
 # ---------------------------------------------------------------------- output helpers
+def add_episode_arguments(
+    parser,
+    episodes: str = "episodes",
+    seed: str = "seed of the policy's generator",
+    batch: bool = True,
+) -> None:
+    """Add ``--episodes N`` (default 100), ``--batch-size B`` (default 1024, unless ``batch``
+    is False) and ``--policy-seed S`` (default 0), with ``episodes`` and ``seed`` as their help."""
+    parser.add_argument(
+        "--episodes", type=positive_int, default=100, metavar="N", help=f"{episodes} (default: 100)"
+    )
+    if batch:
+        parser.add_argument(
+            "--batch-size",
+            type=positive_int,
+            default=1024,
+            metavar="B",
+            help="episodes simulated at once (default: 1024)",
+        )
+    parser.add_argument(
+        "--policy-seed", type=nonnegative_int, default=0, metavar="S", help=f"{seed} (default: 0)"
+    )
+
+
 def print_json(obj: Any) -> None:
     """Print ``obj`` as indented JSON on stdout; non-finite floats become ``null``."""
     print(json.dumps(_finite(obj), indent=2))
@@ -432,23 +458,7 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="keyword option for the policy factory; VALUE is read as JSON, else as text",
     )
-    g.add_argument(
-        "--episodes", type=positive_int, default=100, metavar="N", help="episodes (default: 100)"
-    )
-    g.add_argument(
-        "--batch-size",
-        type=positive_int,
-        default=1024,
-        metavar="B",
-        help="episodes simulated at once (default: 1024)",
-    )
-    g.add_argument(
-        "--policy-seed",
-        type=nonnegative_int,
-        default=0,
-        metavar="S",
-        help="seed of the policy's generator (default: 0)",
-    )
+    add_episode_arguments(g)
     g.add_argument("--json", action="store_true", help="print one JSON object")
     g.add_argument(
         "--progress",
@@ -459,7 +469,7 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     add_instance_arguments(p)
 
 
-def _policy_options(items: Sequence[str]) -> dict[str, Any]:
+def policy_options(items: Sequence[str]) -> dict[str, Any]:
     options = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -477,7 +487,7 @@ def _simulate_run(args: argparse.Namespace) -> int:
     from .registry import make_policy
 
     inst = instance_from_args(args)
-    options = _policy_options(args.policy_option)
+    options = policy_options(args.policy_option)
     policy = make_policy(args.policy, inst, **options)  # a bad option: one line naming it
     progress = args.progress
     if progress is None:

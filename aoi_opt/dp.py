@@ -34,7 +34,7 @@ from . import actions as codec
 from .errors import AoiOptError
 from .instance import Instance
 from .plan import Plan, evaluate_plan
-from .references import OPTIMAL, ReferenceResult, relative_gap
+from .references import OPTIMAL, ReferenceResult
 from .simulator import SwarmSimulator, SwarmState
 
 __all__ = ["solve_dp", "MAX_TRANSITIONS"]
@@ -103,17 +103,9 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
     objective = evaluate_plan(instance, plan).objective
     plan.meta["objective"] = objective
     bound = min(total / T, objective)
-    return ReferenceResult(
-        method="dp",
-        status=OPTIMAL,
-        objective=objective,
-        bound=bound,
-        gap=relative_gap(objective, bound),
-        plan=plan,
-        solve_time_s=time.perf_counter() - t0,
-        nodes=n_states,
-        extra={"dp_value": total / T, "states": n_states, "joint_actions": n_actions},
-    )
+    seconds = time.perf_counter() - t0
+    extra = {"dp_value": total / T, "states": n_states, "joint_actions": n_actions}
+    return ReferenceResult.solved("dp", OPTIMAL, plan, objective, bound, seconds, n_states, **extra)
 
 
 def _valid_actions(grid, cells: np.ndarray, joint) -> np.ndarray:

@@ -272,14 +272,6 @@ def improve_plan(
         if count["improvements"] == before:
             break
     best.meta.update(method="lns", objective=best_obj, status=FEASIBLE)
-    return ReferenceResult(
-        method="lns",
-        status=FEASIBLE,
-        objective=best_obj,
-        bound=None,
-        gap=None,
-        plan=best,
-        solve_time_s=time.perf_counter() - start,
-        nodes=None,
-        extra={"start_objective": start_obj, **count, "window": int(window), "stride": int(stride)},
-    )
+    seconds = time.perf_counter() - start
+    extra = {"start_objective": start_obj, **count, "window": int(window), "stride": int(stride)}
+    return ReferenceResult.solved("lns", FEASIBLE, best, best_obj, None, seconds, **extra)

@@ -67,7 +67,6 @@ from .references import (
     TIME_LIMIT,
     TIME_LIMIT_NO_SOLUTION,
     ReferenceResult,
-    relative_gap,
 )
 
 __all__ = [
@@ -864,17 +863,8 @@ def _finish(
         status = SOLVER_ERROR
     if status == SOLVER_ERROR:
         plan = objective = bound = None
-    return ReferenceResult(
-        method=method,
-        status=status,
-        objective=objective,
-        bound=bound,
-        gap=relative_gap(objective, bound),
-        plan=plan,
-        solve_time_s=time.perf_counter() - t0,
-        nodes=nodes,
-        extra=extra,
-    )
+    seconds = time.perf_counter() - t0
+    return ReferenceResult.solved(method, status, plan, objective, bound, seconds, nodes, **extra)
 
 
 def solve_milp(
@@ -1063,19 +1053,15 @@ def solve_lp_relaxation(
     status = {"kOptimal": OPTIMAL, "kInfeasible": INFEASIBLE}.get(
         status_text, TIME_LIMIT_NO_SOLUTION if status_text == "kTimeLimit" else SOLVER_ERROR
     )
-    return ReferenceResult(
-        method="lp",
-        status=status,
-        objective=None,
-        bound=None if bound is None else float(bound) + model.offset,
-        gap=None,
-        plan=None,
-        solve_time_s=time.perf_counter() - t0,
-        nodes=None,
-        extra={
-            "solver_status": status_text,
-            "variables": model.n_vars,
-            "rows": model.n_rows,
-            "iterations": int(info.simplex_iteration_count),
-        },
+    return ReferenceResult.solved(
+        "lp",
+        status,
+        None,
+        None,
+        None if bound is None else float(bound) + model.offset,
+        time.perf_counter() - t0,
+        solver_status=status_text,
+        variables=model.n_vars,
+        rows=model.n_rows,
+        iterations=int(info.simplex_iteration_count),
     )

@@ -217,13 +217,6 @@ def solve_p1_model(
     plan = model.plan(instance)
     objective = evaluate_plan(instance, plan).objective
     status = OPTIMAL if model.problem.status == cp.OPTIMAL else TIME_LIMIT
-    return ReferenceResult(
-        method="p1-model",
-        status=status,
-        objective=objective,
-        bound=None,
-        gap=None,
-        plan=plan,
-        solve_time_s=time.perf_counter() - t0,
-        extra={"model_objective": float(model.problem.value), "solver": solver},
-    )
+    seconds = time.perf_counter() - t0
+    extra = {"model_objective": float(model.problem.value), "solver": solver}
+    return ReferenceResult.solved("p1-model", status, plan, objective, None, seconds, **extra)

@@ -98,6 +98,24 @@ class ReferenceResult:
             raise ValueError("a result has an objective exactly when it has a plan")
 
     @classmethod
+    def solved(
+        cls, method, status, plan, objective, bound, solve_time_s, /, nodes=None, **extra
+    ) -> ReferenceResult:
+        """A result from its plan and objective (or None) and its bound (or None); ``gap`` is
+        the one they achieve (:func:`relative_gap`)."""
+        return cls(
+            method=method,
+            status=status,
+            objective=objective,
+            bound=bound,
+            gap=relative_gap(objective, bound),
+            plan=plan,
+            solve_time_s=solve_time_s,
+            nodes=nodes,
+            extra=extra,
+        )
+
+    @classmethod
     def lower_bound(
         cls, method: str, bound: float, solve_time_s: float, /, **extra
     ) -> ReferenceResult:

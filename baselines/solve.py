@@ -34,17 +34,8 @@ METHODS = EXACT + BOUNDS + PLANNERS
 def planner_result(method: str, instance: Instance, plan: Plan, seconds: float) -> ReferenceResult:
     """A planner's plan as a result: objective replayed in the simulator, no bound."""
     score = evaluate_plan(instance, plan)
-    return ReferenceResult(
-        method=method,
-        status=FEASIBLE,
-        objective=score.objective,
-        bound=None,
-        gap=None,
-        plan=plan,
-        solve_time_s=seconds,
-        nodes=None,
-        extra={"average_aoi": score.average_aoi, "mean_power_term": score.mean_power_term},
-    )
+    extra = {"average_aoi": score.average_aoi, "mean_power_term": score.mean_power_term}
+    return ReferenceResult.solved(method, FEASIBLE, plan, score.objective, None, seconds, **extra)
 
 
 def solve(

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from aoi_opt.cli import (
     Command,
+    add_episode_arguments,
     add_instance_arguments,
     instance_from_args,
     nonnegative_int,
@@ -353,23 +354,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         help="checkpoint or policy file (repeatable)",
     )
-    p.add_argument(
-        "--episodes", type=positive_int, default=100, metavar="N", help="episodes (default: 100)"
-    )
-    p.add_argument(
-        "--batch-size",
-        type=positive_int,
-        default=1024,
-        metavar="B",
-        help="episodes simulated at once (default: 1024)",
-    )
-    p.add_argument(
-        "--policy-seed",
-        type=nonnegative_int,
-        default=0,
-        metavar="S",
-        help="seed of the evaluation episodes and of compared policies (default: 0)",
-    )
+    add_episode_arguments(p, seed="seed of the evaluation episodes and of compared policies")
     p.add_argument(
         "--compare",
         action="append",
