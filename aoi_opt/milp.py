@@ -632,6 +632,19 @@ def _integral(values: np.ndarray, what: str) -> np.ndarray:
     return r.astype(np.int64)
 
 
+def _take_units(units: np.ndarray, cells: np.ndarray, short: str) -> np.ndarray:
+    """For each UAV in turn, the first index with a unit left in its cell's row of ``units``
+    (taken away); ``short`` (with ``{}`` for the cell) is the error where none is left."""
+    picked = np.empty(cells.size, dtype=np.int64)
+    for u, cell in enumerate(cells):
+        options = np.flatnonzero(units[cell] > 0)
+        if options.size == 0:
+            raise ValueError(short.format(cell))
+        picked[u] = int(options[0])
+        units[cell, picked[u]] -= 1
+    return picked
+
+
 def decode_values(instance: Instance, model: MilpModel, x: np.ndarray) -> Plan:
     """Turn a solution vector of ``model`` into a plan of ``model.horizon`` frames.
 
@@ -659,23 +672,16 @@ def decode_values(instance: Instance, model: MilpModel, x: np.ndarray) -> Plan:
     moves = np.empty((T, U), dtype=np.int64)
     clusters = np.empty((T, U), dtype=np.int64)
     for t in range(1, T + 1):
-        for u in range(U):  # each UAV takes one unit of flow leaving its cell
-            options = np.flatnonzero(n_val[t, cells[u]] > 0)
-            if options.size == 0:
-                raise ValueError(f"flow at frame {t} leaves cell {cells[u]} with no UAV left")
-            m = int(options[0])
-            n_val[t, cells[u], m] -= 1
-            moves[t - 1, u] = m
+        # each UAV takes one unit of flow leaving its cell, then one service in its new cell
+        moves[t - 1] = _take_units(
+            n_val[t], cells, f"flow at frame {t} leaves cell {{}} with no UAV left"
+        )
         if n_val[t].any():
             raise ValueError(f"flow at frame {t} moves more UAVs than there are")
         cells = grid.next_cell[cells, moves[t - 1]]
-        for u in range(U):  # each UAV takes one service counted in its new cell
-            options = np.flatnonzero(y_val[t, cells[u]] > 0)
-            if options.size == 0:
-                raise ValueError(f"services at frame {t} in cell {cells[u]} fall short")
-            k = int(options[0])
-            y_val[t, cells[u], k] -= 1
-            clusters[t - 1, u] = k
+        clusters[t - 1] = _take_units(
+            y_val[t], cells, f"services at frame {t} in cell {{}} fall short"
+        )
         if y_val[t].any():
             raise ValueError(f"services at frame {t} exceed the UAVs in their cells")
     meta = {"method": "milp", "horizon": T}
