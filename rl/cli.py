@@ -65,9 +65,10 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
 
 def _config_flags(g, rows, docs: dict, defaults) -> None:
     """One flag per row ``(flag, TrainConfig field, type, metavar, default)``; the help is the
-    field's doc and its default."""
+    field's doc and its default (none shown for a field left to the budget)."""
     for flag, name, kind, metavar, default in rows:
-        help_text = f"{docs[name]} (default: {getattr(defaults, name)})"
+        shown = getattr(defaults, name)
+        help_text = docs[name] + ("" if shown is None else f" (default: {shown})")
         g.add_argument(flag, type=kind, default=default, metavar=metavar, help=help_text)
 
 
@@ -150,7 +151,7 @@ def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(DQNConfig):
         flag = "--" + f.name.replace("_", "-")
         default = f.default
-        help_text = f"{docs[f.name]} (default: {default})"
+        help_text = docs[f.name] + ("" if default is None else f" (default: {default})")
         if isinstance(default, bool):
             g.add_argument(
                 flag,
@@ -170,7 +171,7 @@ def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:
                 help=help_text,
             )
         else:
-            kind = type(default)
+            kind = f.metadata["kind"]
             g.add_argument(
                 flag,
                 dest=f"dqn_{f.name}",
