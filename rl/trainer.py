@@ -29,6 +29,10 @@ is unreadable, and seeds of a batch resume from the newest generation they all h
 best greedy evaluation so far, without the replay; the greedy policy of a DQN swarm can swing
 between evaluations, so both are kept). Every file is written atomically.
 
+The trainer is the loop itself; its other jobs are parts of their own: the metrics and the
+run folder (:mod:`rl.train_metrics`), checkpoints and resuming (:mod:`rl.train_checkpoints`),
+and the Ctrl-C handling (:mod:`rl.train_signals`).
+
 Ctrl-C once: the running batch of episodes (at most T frames) finishes, an exact checkpoint is
 written and :meth:`Trainer.train` returns. Ctrl-C twice: stop at once; the checkpoint then
 written is marked ``exact = False`` (the interrupted batch's frames stay in replay and networks).
@@ -36,15 +40,8 @@ written is marked ``exact = False`` (the interrupted batch's frames stay in repl
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-import os
-import signal
-import sys
-import threading
 import time
-import warnings
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -54,45 +51,21 @@ import numpy as np
 import torch
 
 from aoi_opt.instance import Instance
-from aoi_opt.io import atomic_write_bytes, write_json_atomic
 from aoi_opt.policy import PolicyScore, evaluate_policy
 from aoi_opt.resources import require_memory
 from aoi_opt.simulator import SwarmSimulator
 
-from .checkpoint import (
-    CHECKPOINT_NAME,
-    PREVIOUS_NAME,
-    instance_from_dict,
-    load_checkpoint,
-    save_checkpoint,
-)
 from .config import DQNConfig, TrainConfig, budget_defaults
 from .dqn import DQNLearner
-from .errors import CheckpointError, RLConfigError
+from .errors import RLConfigError
 from .policy import LearnedPolicy
 from .replay import Replay, replay_bytes
 from .schemes import make_scheme
+from .train_checkpoints import TrainerCheckpoints
+from .train_metrics import METRIC_FIELDS, TrainerMetrics
+from .train_signals import install_sigint
 
 __all__ = ["Trainer", "TrainResult", "SeedResult", "METRIC_FIELDS", "seed_folder"]
-
-#: Columns of ``metrics.csv``.
-METRIC_FIELDS = (
-    "episodes",
-    "frames",
-    "updates",
-    "epsilon",
-    "wall_s",
-    "cpu_s",
-    "frames_per_s",
-    "train_average_aoi",
-    "train_objective",
-    "loss",
-    "q_mean",
-    "eval_objective",
-    "eval_objective_ci95",
-    "eval_average_aoi",
-    "eval_power_term",
-)
 
 
 @dataclass
@@ -169,7 +142,7 @@ class _SeedRun:
         return Path(self.config.out_dir) if self.config.out_dir else None
 
 
-class Trainer:
+class Trainer(TrainerCheckpoints, TrainerMetrics):
     """Trains one scheme's learners on one instance, for one seed or several together.
 
     Parameters
@@ -417,7 +390,7 @@ class Trainer:
             if run.out_dir is not None:
                 self._prepare_folder(run)
         stop = {"requested": False}
-        restore = self._install_sigint(stop)
+        restore = install_sigint(stop)
         bar = self._bar() if progress else None
         results = [SeedResult(run.config.seed) for run in self.runs]
         start_frames, start = self.frames, time.perf_counter()
@@ -492,269 +465,6 @@ class Trainer:
             if run.out_dir is not None:
                 self.save_seed(i, exact=exact)
 
-    def _row(self, stats: dict, wall: float, cpu: float, fps: float) -> dict:
-        """One ``metrics.csv`` row; ``wall`` and ``cpu`` (process CPU time, every thread) are
-        seconds since this call of :meth:`train` started."""
-        row = dict.fromkeys(METRIC_FIELDS, "")
-        row.update(
-            episodes=self.episodes_done,
-            frames=self.frames,
-            updates=self.learner.updates,
-            epsilon=round(self.epsilon(), 6),
-            wall_s=round(wall, 3),
-            cpu_s=round(cpu, 3),
-            frames_per_s=round(fps, 1),
-            train_average_aoi=stats["average_aoi"],
-            train_objective=stats["objective"],
-            loss=stats["loss"],
-            q_mean=stats["q"],
-        )
-        return row
-
-    def _postfix(self, fps: float) -> str:
-        recent = [a for run in self.runs for a in run.recent_aoi]
-        aoi = float(np.mean(recent)) if recent else math.nan
-        losses = [run.last_stats["loss"] for run in self.runs]
-        seeds = f", {len(self.runs)} seeds" if len(self.runs) > 1 else ""
-        return f"{fps:,.0f} frames/s{seeds}, avg AoI {aoi:.3f}, eps {self.epsilon():.3f}, loss {float(np.mean(losses)):.3g}"
-
-    def _bar(self):
-        from tqdm.auto import tqdm
-
-        return tqdm(
-            total=self.config.episodes,
-            initial=self.episodes_done,
-            desc=f"train {self.config.scheme}",
-            unit="episode",
-        )
-
-    @staticmethod
-    def _install_sigint(stop: dict):
-        """First Ctrl-C asks to stop after the running batch; the second interrupts at once.
-
-        A process started with SIGINT ignored (``nohup``, a background job of a script) keeps
-        ignoring it, as Python itself does. The notice goes to stderr, so that stdout keeps
-        only what the command prints (``--json``)."""
-        if threading.current_thread() is not threading.main_thread():
-            return lambda: None
-        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-            return lambda: None
-
-        def handler(signum, frame):
-            if stop["requested"]:
-                raise KeyboardInterrupt
-            stop["requested"] = True
-            print(
-                "\nstopping after this batch of episodes (Ctrl-C again to stop at once)",
-                file=sys.stderr,
-                flush=True,
-            )
-
-        previous = signal.signal(signal.SIGINT, handler)
-        return lambda: signal.signal(signal.SIGINT, previous)
-
-    # ------------------------------------------------------------------ files
-    def _prepare_folder(self, run: _SeedRun) -> None:
-        """Write config.json, drop metric rows past the checkpoint, clear stale temp files."""
-        out_dir = run.out_dir
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for stale in out_dir.glob(".*.tmp"):  # left by a process killed while writing
-            stale.unlink(missing_ok=True)
-        self._write_config(out_dir, run.config)
-        self._truncate_metrics(out_dir / "metrics.csv")
-
-    def _write_config(self, out_dir: Path, config: TrainConfig) -> None:
-        write_json_atomic(
-            out_dir / "config.json",
-            {
-                "format": "aoi-opt/rl-run",
-                "version": 1,
-                "scheme": config.scheme,
-                "train_config": config.to_dict(),
-                "dqn_config": self.dqn.to_dict(),
-                "instance_digest": self.instance.digest,
-                "instance_seed": self.instance.seed,
-                "scenario": self.instance.scenario.to_dict(),
-            },
-        )
-
-    @staticmethod
-    def _append_metrics(path: Path, row: dict) -> None:
-        new = not path.exists()
-        fields = METRIC_FIELDS
-        if not new:  # a folder written by an older version keeps its own columns
-            with path.open(newline="") as fh:
-                fields = next(csv.reader(fh), None) or METRIC_FIELDS
-        with path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore", restval="")
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
-
-    def _truncate_metrics(self, path: Path) -> None:
-        """Drop rows beyond the current episode count (left by a run that outlived its
-        checkpoint), rewriting the file atomically."""
-        if not path.exists():
-            return
-        with path.open(newline="") as fh:
-            rows = [r for r in csv.DictReader(fh) if _row_episodes(r) <= self.episodes_done]
-        text = io.StringIO(newline="")
-        writer = csv.DictWriter(text, fieldnames=METRIC_FIELDS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-        atomic_write_bytes(path, text.getvalue().encode())
-
-    # ------------------------------------------------------------------ checkpoints
-    def state_dict(self, include_replay: bool = True, exact: bool = True, index: int = 0) -> dict:
-        """Everything needed to continue seed number ``index`` (the state of that run alone):
-        configs, instance, networks, optimiser, replay, RNGs."""
-        run = self.runs[index]
-        single = len(self.runs) == 1
-        block = self.learner.seed_block(index)
-        return {
-            "scheme": run.config.scheme,
-            "train_config": run.config.to_dict(),
-            "dqn_config": self.dqn.to_dict(),
-            "instance": self.instance.to_dict(),
-            "learner": self.learner.state_dict(None if single else index),
-            "replay": (
-                self.replay.state_dict(None if single else block) if include_replay else None
-            ),
-            "rng": {
-                "numpy": run.rng.bit_generator.state,
-                "torch": torch.get_rng_state(),
-                "torch_init": run.init_generator.get_state(),
-            },
-            "progress": {
-                "episodes_done": self.episodes_done,
-                "frames": self.frames,
-                "update_credit": self.update_credit,
-                "reward_mean": None
-                if self.reward_mean is None
-                else self.reward_mean[block].clone(),
-                "best_objective": run.best_objective,
-                "best_episodes": run.best_episodes,
-                "recent_aoi": list(run.recent_aoi),
-                "last_stats": dict(run.last_stats),
-            },
-            "exact": exact,
-        }
-
-    def save_seed(
-        self,
-        index: int,
-        path: str | Path | None = None,
-        include_replay: bool = True,
-        exact: bool = True,
-    ) -> None:
-        """Write seed number ``index``'s state atomically. Without ``path``: its folder's
-        ``checkpoint.pt``, the one there before kept as ``checkpoint-prev.pt``."""
-        payload = self.state_dict(include_replay=include_replay, exact=exact, index=index)
-        if path is None:
-            run = self.runs[index]
-            path = run.out_dir / CHECKPOINT_NAME
-            # A new generation pushes the newest to -prev; a rewrite at the same episode count
-            # (a stop right after a periodic checkpoint) keeps the older generation there.
-            if path.exists() and run.saved_episodes != self.episodes_done:
-                os.replace(path, path.with_name(PREVIOUS_NAME))
-            save_checkpoint(path, payload)
-            run.saved_episodes = self.episodes_done
-            return
-        save_checkpoint(path, payload)
-
-    def save(self, path: str | Path, include_replay: bool = True, exact: bool = True) -> None:
-        """Write the (single) seed's checkpoint to ``path`` atomically (see :mod:`rl.checkpoint`)."""
-        self.save_seed(0, path, include_replay=include_replay, exact=exact)
-
-    @classmethod
-    def resume(cls, path: str | Path, **overrides) -> Trainer:
-        """A trainer continuing a checkpoint, a run folder, or a folder of seeds.
-
-        ``path`` is a checkpoint file; or a run folder, whose newest readable generation
-        (``checkpoint.pt``, else ``checkpoint-prev.pt``) is taken; or the folder of several
-        seeds trained together (``seed-<s>`` subfolders), which resume together from the
-        newest generation that every seed holds. ``overrides`` replace :class:`TrainConfig`
-        fields (for example ``episodes`` to train longer, which stretches the epsilon
-        schedule, or ``out_dir``); the scheme, seed and learner settings stay those of the
-        checkpoint.
-        """
-        path = Path(path)
-        seed_dirs = sorted(path.glob("seed-*")) if path.is_dir() else []
-        if path.is_dir() and not seed_dirs:
-            return cls._resume_from([_newest_generation(path)], overrides, out_dir=None)
-        if seed_dirs:
-            return cls._resume_from(_common_generation(seed_dirs), overrides, out_dir=path)
-        return cls._resume_from([(path, load_checkpoint(path))], overrides, out_dir=None)
-
-    @classmethod
-    def _resume_from(cls, loaded: list, overrides: dict, out_dir: Path | None) -> Trainer:
-        for path, ckpt in loaded:
-            if not ckpt.get("exact", True):
-                warnings.warn(
-                    f"{path} was written in the middle of a batch of episodes (second Ctrl-C): "
-                    "the resumed run will not equal an uninterrupted one",
-                    stacklevel=3,
-                )
-            if ckpt.get("replay") is None:
-                raise CheckpointError(
-                    f"{path} holds no replay (a policy file); cannot resume from it"
-                )
-        fixed = {"scheme", "seed", "envs", "max_joint_actions"} & set(overrides)
-        if fixed:
-            raise CheckpointError(f"cannot change {', '.join(sorted(fixed))} when resuming")
-        first_path, first = loaded[0]
-        done = int(first["progress"]["episodes_done"])
-        if "episodes" in overrides and overrides["episodes"] < done:
-            raise CheckpointError(
-                f"--episodes {overrides['episodes']} is below the {done} episodes {first_path} "
-                "has already done; give at least that many"
-            )
-        for path, ckpt in loaded[1:]:
-            for key in ("scheme", "dqn_config"):
-                if ckpt[key] != first[key]:
-                    raise CheckpointError(f"{path}: field {key!r} differs from {first_path}")
-            if ckpt["instance"] != first["instance"]:
-                raise CheckpointError(f"{path}: trained on another instance than {first_path}")
-        seeds = [int(ckpt["train_config"]["seed"]) for _, ckpt in loaded]
-        base = {**first["train_config"], **overrides}
-        if out_dir is not None:
-            base["out_dir"] = str(overrides.get("out_dir", out_dir))
-        try:
-            config = TrainConfig.from_dict(base)
-            trainer = cls(
-                instance_from_dict(first["instance"]),
-                config,
-                DQNConfig.from_dict(first["dqn_config"]),
-                seeds=seeds if len(seeds) > 1 else None,
-            )
-            single = len(seeds) == 1
-            for i, (_, ckpt) in enumerate(loaded):
-                trainer._load_seed(i, ckpt, single)
-        except (KeyError, TypeError, ValueError, RuntimeError, IndexError) as exc:
-            raise CheckpointError(f"{first_path}: a part is missing or malformed: {exc}") from None
-        return trainer
-
-    def _load_seed(self, index: int, ckpt: dict, single: bool) -> None:
-        run = self.runs[index]
-        block = self.learner.seed_block(index)
-        self.learner.load_state_dict(ckpt["learner"], None if single else index)
-        self.replay.load_state_dict(ckpt["replay"], None if single else block)
-        run.rng.bit_generator.state = ckpt["rng"]["numpy"]
-        torch.set_rng_state(ckpt["rng"]["torch"])
-        run.init_generator.set_state(ckpt["rng"]["torch_init"])
-        p = ckpt["progress"]
-        self.episodes_done = int(p["episodes_done"])
-        self.frames = int(p["frames"])
-        self.update_credit = float(p["update_credit"])
-        if p["reward_mean"] is not None:
-            if self.reward_mean is None:
-                self.reward_mean = torch.zeros(self.learner.groups, device=self.device)
-            self.reward_mean[block] = p["reward_mean"]
-        run.best_objective = p.get("best_objective")
-        run.best_episodes = int(p.get("best_episodes", 0))
-        run.recent_aoi.extend(p["recent_aoi"])
-        run.last_stats = dict(p["last_stats"])
-
 
 def _usable_device(name: str) -> torch.device:
     """``torch.device(name)``, refused with a one-line error where this machine lacks it."""
@@ -771,52 +481,6 @@ def _usable_device(name: str) -> torch.device:
     if device.type == "mps" and not torch.backends.mps.is_available():
         raise RLConfigError("device", f"{name}: MPS is not available here; use cpu")
     return device
-
-
-def _row_episodes(row: dict) -> int:
-    try:
-        return int(row["episodes"])
-    except (KeyError, TypeError, ValueError):
-        return -1  # a torn or foreign line: dropped
-
-
-def _generations(folder: Path) -> list[tuple[Path, dict]]:
-    """The readable checkpoints of a run folder, newest generation first."""
-    found, errors = [], []
-    for name in (CHECKPOINT_NAME, PREVIOUS_NAME):
-        path = folder / name
-        if not path.exists():
-            continue
-        try:
-            found.append((path, load_checkpoint(path)))
-        except CheckpointError as exc:
-            errors.append(str(exc))
-    if not found:
-        why = "; ".join(errors) if errors else f"no {CHECKPOINT_NAME} or {PREVIOUS_NAME}"
-        raise CheckpointError(f"{folder}: nothing to resume from ({why})")
-    if errors:
-        warnings.warn(f"skipping unreadable checkpoint: {errors[0]}", stacklevel=4)
-    return found
-
-
-def _newest_generation(folder: Path) -> tuple[Path, dict]:
-    return max(_generations(folder), key=lambda pc: int(pc[1]["progress"]["episodes_done"]))
-
-
-def _common_generation(seed_dirs: list[Path]) -> list[tuple[Path, dict]]:
-    """For every seed folder, its checkpoint at the newest episode count that all of them hold
-    (a crash between two seeds' writes leaves them one generation apart)."""
-    per_seed = [
-        {int(c["progress"]["episodes_done"]): (p, c) for p, c in _generations(d)} for d in seed_dirs
-    ]
-    common = set.intersection(*(set(g) for g in per_seed))
-    if not common:
-        raise CheckpointError(
-            f"the seeds under {seed_dirs[0].parent} hold no common generation: "
-            + ", ".join(f"{d.name}: {sorted(g)}" for d, g in zip(seed_dirs, per_seed, strict=True))
-        )
-    newest = max(common)
-    return [g[newest] for g in per_seed]
 
 
 def _crossed(before: int, after: int, every: int) -> bool:
