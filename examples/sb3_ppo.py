@@ -11,17 +11,14 @@ more, the native vector environment over the batched simulator
 
 from __future__ import annotations
 
-import gymnasium as gym
 from stable_baselines3 import A2C, PPO
 
-import aoi_opt  # noqa: F401  (registers aoi_opt/UAVSwarm-v1)
 from aoi_opt.adapter import sb3_policy
-from aoi_opt.envs.sb3 import make_sb3_vec_env
 
 try:
-    from scoring import base_parser, compare
+    from scoring import add_sb3_env_options, base_parser, compare, sb3_env
 except ImportError:  # imported as examples.sb3_ppo
-    from examples.scoring import base_parser, compare
+    from examples.scoring import add_sb3_env_options, base_parser, compare, sb3_env
 
 ALGOS = {"ppo": PPO, "a2c": A2C}
 
@@ -29,18 +26,9 @@ ALGOS = {"ppo": PPO, "a2c": A2C}
 def main(argv: list[str] | None = None) -> dict:
     parser = base_parser(__doc__, steps=150_000)
     parser.add_argument("--algo", choices=sorted(ALGOS), default="ppo")
-    parser.add_argument("--n-envs", type=int, default=1, help="episodes stepped together")
-    parser.add_argument("--n-steps", type=int, default=None, help="rollout length per env")
+    add_sb3_env_options(parser)
     args = parser.parse_args(argv)
-
-    env_kwargs = {"scenario": args.scenario, "instance_seed": args.instance_seed}
-    if args.n_envs == 1:
-        env = gym.make("aoi_opt/UAVSwarm-v1", **env_kwargs)
-        instance = env.unwrapped.instance
-    else:
-        env = make_sb3_vec_env(args.n_envs, **env_kwargs)
-        instance = env.venv.instance
-    extra = {} if args.n_steps is None else {"n_steps": args.n_steps}
+    env, instance, extra = sb3_env(args)
     model = ALGOS[args.algo]("MultiInputPolicy", env, seed=args.seed, verbose=0, **extra)
     model.learn(total_timesteps=args.steps)
 

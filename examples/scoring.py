@@ -14,7 +14,7 @@ from aoi_opt import Instance, evaluate_policy
 from aoi_opt.milp import solve_milp
 from aoi_opt.registry import make_policy
 
-__all__ = ["base_parser", "compare", "proven_optimum"]
+__all__ = ["base_parser", "add_sb3_env_options", "sb3_env", "compare", "proven_optimum"]
 
 _OPTIMA: dict[str, float] = {}  # instance digest -> P1 optimum, solved once per process
 
@@ -28,6 +28,30 @@ def base_parser(doc: str, steps: int) -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=int, default=100, help="scoring episodes")
     parser.add_argument("--seed", type=int, default=0, help="seed of the learner")
     return parser
+
+
+def add_sb3_env_options(parser: argparse.ArgumentParser) -> None:
+    """``--n-envs`` and ``--n-steps`` of the Stable-Baselines3 examples."""
+    parser.add_argument("--n-envs", type=int, default=1, help="episodes stepped together")
+    parser.add_argument("--n-steps", type=int, default=None, help="rollout length per env")
+
+
+def sb3_env(args: argparse.Namespace):
+    """``(env, instance, extra)`` for a Stable-Baselines3 model: the one-episode environment
+    from ``gymnasium.make`` (``--n-envs 1``) or the native vector one, and the model's extra
+    keyword arguments (``n_steps``)."""
+    import gymnasium as gym
+
+    from aoi_opt.envs.sb3 import make_sb3_vec_env
+
+    env_kwargs = {"scenario": args.scenario, "instance_seed": args.instance_seed}
+    if args.n_envs == 1:
+        env = gym.make("aoi_opt/UAVSwarm-v1", **env_kwargs)
+        instance = env.unwrapped.instance
+    else:
+        env = make_sb3_vec_env(args.n_envs, **env_kwargs)
+        instance = env.venv.instance
+    return env, instance, {} if args.n_steps is None else {"n_steps": args.n_steps}
 
 
 def compare(policy, instance: Instance, episodes: int = 100, seed: int = 0) -> dict:
