@@ -111,7 +111,7 @@ from .errors import AoiOptError
 from .instance import Instance
 from .references import ReferenceResult
 
-__all__ = ["power_floors", "lagrangian", "scheduling_bound", "counting_bound"]
+__all__ = ["power_floors", "lagrangian", "scheduling_bound", "counting_bound", "cluster_dp"]
 
 _METHODS = ("lp", "subgradient")
 
@@ -146,7 +146,7 @@ def _data(instance: Instance):
 
 
 # ---------------------------------------------------------------------- Lagrangian
-def _cluster_dp(w, q, lam, a_max, a_init, want_schedule=False):
+def cluster_dp(w, q, lam, a_max, a_init, want_schedule=False):
     """Per-cluster shortest paths of the Lagrangian (all clusters at once).
 
     Returns the summed optimal path costs (sum units, not divided by T) and, if asked, the
@@ -193,7 +193,7 @@ def lagrangian(instance: Instance, multipliers) -> float:
 
 
 def _lagrangian(s, w, q, pmin, lam, want_schedule=False):
-    paths, sched = _cluster_dp(w, q, lam, s.a_max, s.a_init, want_schedule)
+    paths, sched = cluster_dp(w, q, lam, s.a_max, s.a_init, want_schedule)
     value = (s.uavs * float((pmin - lam).sum()) + paths) / s.horizon
     return value, sched
 

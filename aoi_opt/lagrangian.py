@@ -24,7 +24,7 @@ of P1 (weak duality), whatever method chose ``mu`` and however far it is from th
 - C *age problems*: a shortest path over the states (frame, age before the frame) of each
   cluster, arcs "serve" (to age 1, cost ``w_k + mu[t, k]``) and "skip" (to
   ``min(a + 1, A_max)``, cost ``w_k min(a + 1, A_max)``): the DP of
-  :func:`aoi_opt.bounds._cluster_dp` with ``mu`` as the per-frame serve price;
+  :func:`aoi_opt.bounds.cluster_dp` with ``mu`` as the per-frame serve price;
 - U *trajectory problems*: a shortest path on the time-expanded graph of the allowed cells
   (the grid's legal moves, hover included), where arriving at cell c at frame t costs
   ``min_k (pc P[c, k] - mu[t, k])`` (the UAV serves the cluster of best reduced cost). UAVs
@@ -59,7 +59,7 @@ import time
 
 import numpy as np
 
-from .bounds import _cluster_dp
+from .bounds import cluster_dp
 from .errors import AoiOptError
 from .instance import Instance
 from .references import ReferenceResult
@@ -109,7 +109,7 @@ def _trajectory_paths(grid, power, mu, starts, want_path=False):
 
 
 def _evaluate(s, grid, power, w, starts, counts, mu, want_subgradient=False):
-    ages, sched = _cluster_dp(w, mu, np.zeros(s.horizon), s.a_max, s.a_init, want_subgradient)
+    ages, sched = cluster_dp(w, mu, np.zeros(s.horizon), s.a_max, s.a_init, want_subgradient)
     paths, z = _trajectory_paths(grid, power, mu, starts, want_subgradient)
     value = (ages + float(counts @ paths)) / s.horizon
     if not want_subgradient:

@@ -82,6 +82,8 @@ __all__ = [
     "encode_plan",
     "solve_milp",
     "solve_lp_relaxation",
+    "highs_model",
+    "reset_highs_threads",
 ]
 
 #: Default size limit (estimated variables) above which :func:`solve_milp` refuses.
@@ -740,7 +742,9 @@ def _refuse(instance: Instance, limit: int, what: str, horizon: int | None = Non
         )
 
 
-def _highs(model: MilpModel, options: dict, verbose: bool):
+def highs_model(model: MilpModel, options: dict, verbose: bool):
+    """A ``highspy.Highs`` holding ``model`` with the HiGHS ``options`` set (quiet unless
+    ``verbose``); run it after :func:`reset_highs_threads`."""
     import highspy
 
     h = highspy.Highs() if verbose else _silent_highs()
@@ -771,7 +775,7 @@ def _highs(model: MilpModel, options: dict, verbose: bool):
     return h
 
 
-def _reset_threads() -> None:
+def reset_highs_threads() -> None:
     """Let the next HiGHS run start its thread pool anew.
 
     HiGHS keeps one global scheduler per process, sized by the first run; a later run asking
@@ -934,7 +938,7 @@ def solve_milp(
         return _solve_cvxpy(instance, options, verbose, t0, window)
 
     model = build_model(instance, **window)
-    h = _highs(model, options, verbose)
+    h = highs_model(model, options, verbose)
     extra = {"backend": "highs", "warm_start": warm_start is not None}
     if warm_start is not None:
         extra["warm_start_objective"] = _set_incumbent(h, instance, model, warm_start)
@@ -943,7 +947,7 @@ def solve_milp(
 
 def _run_highs(h, extra: dict):
     """Run HiGHS: ``(status text, solution or None, dual bound, nodes)``; the time in ``extra``."""
-    _reset_threads()
+    reset_highs_threads()
     t_solve = time.perf_counter()
     h.run()
     extra["solver_time_s"] = time.perf_counter() - t_solve
@@ -1001,7 +1005,7 @@ def _solve_cvxpy(instance, options, verbose, t0, window) -> ReferenceResult:
     model = variables.model
     # cvxpy's HIGHS interface passes these straight to highspy. On a time limit it warns
     # "solution may be inaccurate"; the status handling below covers that case.
-    _reset_threads()
+    reset_highs_threads()
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Solution may be inaccurate")
         problem.solve(solver=cp.HIGHS, verbose=verbose, **options)
@@ -1049,8 +1053,8 @@ def solve_lp_relaxation(
     options = {"threads": 1}
     if time_limit is not None:
         options["time_limit"] = float(time_limit)
-    h = _highs(model, options, verbose)
-    _reset_threads()
+    h = highs_model(model, options, verbose)
+    reset_highs_threads()
     h.run()
     status_text = h.getModelStatus().name
     info = h.getInfo()

@@ -64,7 +64,7 @@ import numpy as np
 from .errors import AoiOptError
 from .instance import Instance
 from .lagrangian import lagrangian_potentials, trajectory_bound, trajectory_lagrangian
-from .milp import FreeStart, _highs, _reset_threads, build_model
+from .milp import FreeStart, build_model, highs_model, reset_highs_threads
 from .references import ReferenceResult
 
 __all__ = ["window_cuts", "start_states", "window_bound"]
@@ -101,8 +101,8 @@ def _window_value(model, time_limit, rel_gap, threads):
     options = {"mip_rel_gap": rel_gap, "threads": threads, "output_flag": False}
     if time_limit is not None:
         options["time_limit"] = max(float(time_limit), 0.1)
-    h = _highs(model, options, False)
-    _reset_threads()
+    h = highs_model(model, options, False)
+    reset_highs_threads()
     h.run()
     status = h.getModelStatus().name
     info = h.getInfo()
