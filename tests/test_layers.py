@@ -123,3 +123,19 @@ def test_env_id_registered_in_either_import_order(order):
         " print(type(env.unwrapped).__name__)"
     )
     assert _fresh(code) == "UAVSwarmEnv"
+
+
+def test_no_private_name_crosses_modules():
+    """A module uses another module's ``_private`` helpers only by making them public."""
+    found = []
+    for package in PACKAGES:
+        for path in _sources(package):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, ast.ImportFrom) and node.module != "__future__":
+                    names = [a.name for a in node.names]
+                    found += [
+                        f"{path.relative_to(ROOT)}: {n}"
+                        for n in names
+                        if n.startswith("_") and not n.startswith("__")
+                    ]
+    assert not found, "private names imported:\n" + "\n".join(found)
