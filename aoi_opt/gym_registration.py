@@ -47,6 +47,7 @@ class _Loader(importlib.abc.Loader):
 
     def exec_module(self, module):
         self._loader.exec_module(module)
+        _unhook()
         register_envs()
 
     def __getattr__(self, name):  # resources, source and the rest: gymnasium's loader
@@ -54,13 +55,16 @@ class _Loader(importlib.abc.Loader):
 
 
 class _Hook(importlib.abc.MetaPathFinder):
-    """Finds gymnasium as the other finders do, once, and wraps its loader."""
+    """Finds gymnasium as the other finders do and wraps its loader; it leaves
+    ``sys.meta_path`` once gymnasium has loaded (a mere ``importlib.util.find_spec``, as
+    libraries probe for gymnasium, loads nothing and keeps it)."""
 
     def find_spec(self, name, path=None, target=None):
         if name != "gymnasium":
             return None
-        _unhook()
         for finder in sys.meta_path:  # the finders that would have found it without this hook
+            if isinstance(finder, _Hook):
+                continue
             spec = getattr(finder, "find_spec", lambda *a: None)(name, path, target)
             if spec is not None:
                 if spec.loader is not None:

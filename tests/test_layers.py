@@ -139,3 +139,12 @@ def test_no_private_name_crosses_modules():
                         if n.startswith("_") and not n.startswith("__")
                     ]
     assert not found, "private names imported:\n" + "\n".join(found)
+
+
+def test_env_id_registered_after_a_probe_for_gymnasium():
+    """Libraries probe with ``importlib.util.find_spec``; the id must still register."""
+    code = (
+        "import importlib.util, aoi_opt; assert importlib.util.find_spec('gymnasium');"
+        " import gymnasium; print('aoi_opt/UAVSwarm-v1' in gymnasium.registry)"
+    )
+    assert _fresh(code) == "True"
