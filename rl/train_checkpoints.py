@@ -50,6 +50,8 @@ class TrainerCheckpoints:
             },
             "progress": {
                 "episodes_done": self.episodes_done,
+                "wall_s": self.elapsed()[0],
+                "cpu_s": self.elapsed()[1],
                 "frames": self.frames,
                 "update_credit": self.update_credit,
                 "reward_mean": None
@@ -167,6 +169,7 @@ class TrainerCheckpoints:
         run.init_generator.set_state(ckpt["rng"]["torch_init"])
         p = ckpt["progress"]
         self.episodes_done = int(p["episodes_done"])
+        self._elapsed = (float(p.get("wall_s", 0.0)), float(p.get("cpu_s", 0.0)))
         self.frames = int(p["frames"])
         self.update_credit = float(p["update_credit"])
         if p["reward_mean"] is not None:

@@ -43,8 +43,7 @@ class TrainerMetrics:
     """Metric rows, the run folder's files and the progress display of a trainer."""
 
     def _row(self, stats: dict, wall: float, cpu: float, fps: float) -> dict:
-        """One ``metrics.csv`` row; ``wall`` and ``cpu`` (process CPU time, every thread) are
-        seconds since this call of :meth:`train` started."""
+        """One ``metrics.csv`` row; ``wall`` and ``cpu``: :meth:`elapsed`."""
         row = dict.fromkeys(METRIC_FIELDS, "")
         row.update(
             episodes=self.episodes_done,

@@ -231,6 +231,8 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         self.update_credit = 0.0
         self.reward_mean: torch.Tensor | None = None  # (S G,)
         self._last_update = None
+        self._elapsed = (0.0, 0.0)  # wall and CPU seconds of the earlier train() calls
+        self._clock: tuple[float, float] | None = None  # the running call's start
 
     @staticmethod
     def _seed_config(config: TrainConfig, seed: int, several: bool) -> TrainConfig:
@@ -420,7 +422,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         bar = self._bar() if progress else None
         results = [SeedResult(run.config.seed) for run in self.runs]
         start_frames, start = self.frames, time.perf_counter()
-        cpu_start = time.process_time()
+        self._clock = (start, time.process_time())
         interrupted = False
         try:
             while self.episodes_done < c.episodes and not stop["requested"]:
@@ -437,7 +439,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
                 checkpointing = last or _crossed(before, self.episodes_done, c.checkpoint_every)
                 for i, (run, st, res) in enumerate(zip(self.runs, stats, results, strict=True)):
                     run.recent_aoi.extend(st["per_episode_aoi"].tolist())
-                    row = self._row(st, wall, time.process_time() - cpu_start, fps)
+                    row = self._row(st, *self.elapsed(), fps)
                     if evaluating:
                         score = self._evaluate_into(row, i)
                         if last:
@@ -459,6 +461,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             interrupted = True
             self._save_all(exact=False)
         finally:
+            self._elapsed, self._clock = self.elapsed(), None
             restore()
             if bar is not None:
                 bar.close()
@@ -490,6 +493,15 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         for i, run in enumerate(self.runs):
             if run.out_dir is not None:
                 self.save_seed(i, exact=exact)
+
+    def elapsed(self) -> tuple[float, float]:
+        """Seconds of training so far, wall clock and process CPU time (every thread), over
+        every :meth:`train` call of the run, across resumes (kept in the checkpoints)."""
+        wall, cpu = self._elapsed
+        if self._clock is not None:
+            wall += time.perf_counter() - self._clock[0]
+            cpu += time.process_time() - self._clock[1]
+        return wall, cpu
 
 
 def _usable_device(name: str) -> torch.device:
