@@ -94,7 +94,7 @@ Examples
 >>> from aoi_opt import Scenario, make_instance
 >>> inst = make_instance(Scenario.preset("tiny"), seed=0)
 >>> res = scheduling_bound(inst)
->>> res.bound >= counting_bound(inst) - 1e-9
+>>> res.bound >= counting_bound(inst).bound - 1e-9
 True
 """
 
@@ -106,31 +106,17 @@ import time
 import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
-from scipy.sparse.csgraph import shortest_path
 
 from .errors import AoiOptError
 from .instance import Instance
-from .references import BOUND, ReferenceResult
+from .references import ReferenceResult
 
-__all__ = ["power_floors", "lagrangian", "scheduling_bound", "counting_bound"]
+__all__ = ["power_floors", "lagrangian", "scheduling_bound", "counting_bound", "cluster_dp"]
 
 _METHODS = ("lp", "subgradient")
 
 
 # ---------------------------------------------------------------------- data
-def _reach_steps(instance: Instance) -> np.ndarray:
-    """Fewest moves from any UAV's start to each cell, shape (n_cells,); inf if unreachable."""
-    grid = instance.grid
-    n = grid.n_cells
-    src = np.repeat(np.arange(n), 5)
-    dst = grid.next_cell.ravel()
-    keep = grid.legal.ravel() & (src != dst)
-    adj = sparse.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(n, n))
-    starts = np.unique(instance.start_flat)
-    dist = shortest_path(adj, unweighted=True, indices=starts)
-    return np.atleast_2d(dist).min(axis=0)
-
-
 def power_floors(instance: Instance) -> np.ndarray:
     """Least power term of one service of each cluster at each frame, shape (T, C).
 
@@ -138,7 +124,7 @@ def power_floors(instance: Instance) -> np.ndarray:
     allowed cells c within t moves of some UAV's start (objective unit).
     """
     s = instance.scenario
-    steps = _reach_steps(instance)
+    steps = instance.grid.steps_from(instance.start_flat)
     coef = s.zeta / s.devices
     power = instance.service_power
     finite = steps[np.isfinite(steps)].astype(np.int64)
@@ -160,7 +146,7 @@ def _data(instance: Instance):
 
 
 # ---------------------------------------------------------------------- Lagrangian
-def _cluster_dp(w, q, lam, a_max, a_init, want_schedule=False):
+def cluster_dp(w, q, lam, a_max, a_init, want_schedule=False):
     """Per-cluster shortest paths of the Lagrangian (all clusters at once).
 
     Returns the summed optimal path costs (sum units, not divided by T) and, if asked, the
@@ -207,7 +193,7 @@ def lagrangian(instance: Instance, multipliers) -> float:
 
 
 def _lagrangian(s, w, q, pmin, lam, want_schedule=False):
-    paths, sched = _cluster_dp(w, q, lam, s.a_max, s.a_init, want_schedule)
+    paths, sched = cluster_dp(w, q, lam, s.a_max, s.a_init, want_schedule)
     value = (s.uavs * float((pmin - lam).sum()) + paths) / s.horizon
     return value, sched
 
@@ -322,24 +308,17 @@ def scheduling_bound(
         value, lam = _subgradient(s, w, q, pmin, lam, int(iterations))
     else:
         value, _ = _lagrangian(s, w, q, pmin, lam)
-    return ReferenceResult(
-        method="bound",
-        status=BOUND,
-        objective=None,
-        bound=float(value),
-        gap=None,
-        plan=None,
-        solve_time_s=time.perf_counter() - start,
-        nodes=None,
-        extra={
-            "bound": "scheduling",
-            "lp_value": lp_value,
-            "dual_gap": None if lp_value is None else lp_value - float(value),
-            "multiplier_method": how,
-            "solver_message": info,
-            "multipliers": lam.tolist(),
-            "power_floor_term": s.uavs * float(pmin.mean()),
-        },
+    return ReferenceResult.lower_bound(
+        "bound",
+        float(value),
+        time.perf_counter() - start,
+        bound="scheduling",
+        lp_value=lp_value,
+        dual_gap=None if lp_value is None else lp_value - float(value),
+        multiplier_method=how,
+        solver_message=info,
+        multipliers=lam.tolist(),
+        power_floor_term=s.uavs * float(pmin.mean()),
     )
 
 
@@ -380,14 +359,15 @@ def _lower_convex_envelope(y: np.ndarray) -> np.ndarray:
     return np.interp(np.arange(len(y)), xs, vs)
 
 
-def counting_bound(instance: Instance) -> float:
+def counting_bound(instance: Instance) -> ReferenceResult:
     """The counting lower bound on P1 (module docstring): weaker, closed-form cross-check.
 
     Returns
     -------
-    float
-        Mean per frame, the unit of P1.
+    ReferenceResult
+        Status ``bound``, ``bound`` the mean per frame (the unit of P1), no plan.
     """
+    start = time.perf_counter()
     s = instance.scenario
     horizon = s.horizon
     p = power_floors(instance)[-1]  # least power over every cell reachable within T moves
@@ -401,4 +381,6 @@ def counting_bound(instance: Instance) -> float:
     budget = min(s.uavs * horizon, marginal.size)
     taken = np.sort(marginal)[:budget]
     total = env[:, 0].sum() + taken[taken < 0].sum() + horizon * s.uavs * pmin
-    return float(total / horizon)
+    return ReferenceResult.lower_bound(
+        "counting-bound", float(total / horizon), time.perf_counter() - start, bound="counting"
+    )

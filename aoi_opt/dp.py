@@ -30,11 +30,11 @@ import time
 
 import numpy as np
 
+from . import actions as codec
 from .errors import AoiOptError
-from .geometry import N_MOVES
 from .instance import Instance
 from .plan import Plan, evaluate_plan
-from .references import OPTIMAL, ReferenceResult, relative_gap
+from .references import OPTIMAL, ReferenceResult
 from .simulator import SwarmSimulator, SwarmState
 
 __all__ = ["solve_dp", "MAX_TRANSITIONS"]
@@ -45,9 +45,8 @@ MAX_TRANSITIONS = 4_000_000
 
 def _joint_actions(n_uavs: int, n_clusters: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every joint action: moves (nA, U), clusters (nA, U) and per-UAV action codes (nA, U)."""
-    per_uav = N_MOVES * n_clusters
-    codes = np.indices((per_uav,) * n_uavs).reshape(n_uavs, -1).T  # (nA, U)
-    return codes // n_clusters, codes % n_clusters, codes
+    codes = np.indices((codec.n_actions(n_clusters),) * n_uavs).reshape(n_uavs, -1).T  # (nA, U)
+    return (*codec.decode(codes, n_clusters), codes)
 
 
 def _keys(cells: np.ndarray, ages: np.ndarray, n_cells: int, a_max: int) -> np.ndarray:
@@ -88,54 +87,81 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
     """
     t0 = time.perf_counter()
     s = instance.scenario
-    U, C, T, A = s.uavs, s.n_clusters, s.horizon, s.a_max
-    grid = instance.grid
-    n_actions = (N_MOVES * C) ** U
+    U, C, T = s.uavs, s.n_clusters, s.horizon
+    n_actions = codec.n_actions(C, U)
     if n_actions > max_transitions:
         raise AoiOptError(
             f"instance too large for exact DP: (5 C)^U = {n_actions} joint actions per state"
-            f" (budget {max_transitions} transitions); use --method milp"
+            f" (budget {max_transitions} transitions); solve it with the MILP (aoi_opt.milp)"
         )
     sim = SwarmSimulator(instance)
-    moves_j, clusters_j, codes_j = _joint_actions(U, C)
+    joint = _joint_actions(U, C)
+    layers, n_last = _forward(sim, joint, max_transitions)
+    n_states = sum(layer[0].shape[0] for layer in layers) + n_last
+    total, best = _backward(layers, n_last)
+    plan = _decode(sim, joint, layers, best)
+    objective = evaluate_plan(instance, plan).objective
+    plan.meta["objective"] = objective
+    bound = min(total / T, objective)
+    seconds = time.perf_counter() - t0
+    extra = {"dp_value": total / T, "states": n_states, "joint_actions": n_actions}
+    return ReferenceResult.solved("dp", OPTIMAL, plan, objective, bound, seconds, n_states, **extra)
 
-    # ---- forward: reachable states of each frame, and their transitions
+
+def _valid_actions(grid, cells: np.ndarray, joint) -> np.ndarray:
+    """Legal joint actions of N states ``(N, nA)``, one order only among UAVs sharing a cell."""
+    moves_j, _, codes_j = joint
+    n_uavs = cells.shape[1]
+    valid = np.ones((cells.shape[0], moves_j.shape[0]), dtype=bool)
+    for u in range(n_uavs):
+        valid &= grid.legal[cells[:, u][:, None], moves_j[None, :, u]]
+        if u + 1 < n_uavs:
+            same = cells[:, u] == cells[:, u + 1]
+            valid &= ~same[:, None] | (codes_j[None, :, u] <= codes_j[None, :, u + 1])
+    return valid
+
+
+def _forward(sim: SwarmSimulator, joint, max_transitions: int):
+    """Reachable states of each frame and their transitions.
+
+    Returns the layers, per frame t ``(cells, ages, cost (N, nA), next index (N, nA))``
+    (states with their cells sorted: UAVs are interchangeable), and the number of states
+    after the last frame.
+    """
+    moves_j, clusters_j, _ = joint
+    n_actions = moves_j.shape[0]
+    grid, a_max = sim.instance.grid, sim.a_max
     start = sim.reset(1)
     cells = np.sort(start.cells, axis=1)
     ages = start.ages
-    layers = []  # per frame t: (cells, ages, valid (N, nA), cost (N, nA), next index (N, nA))
+    layers = []
     used = 0
-    for t in range(T):
+    for t in range(sim.horizon):
         n = cells.shape[0]
         used += n * n_actions
         if used > max_transitions:
             raise AoiOptError(
                 f"instance too large for exact DP: over {max_transitions} transitions by"
-                f" frame {t} ({n} states x {n_actions} joint actions); use --method milp"
+                f" frame {t} ({n} states x {n_actions} joint actions); solve it with the MILP (aoi_opt.milp)"
             )
-        # legal joint actions, one order only among UAVs that share a cell
-        valid = np.ones((n, n_actions), dtype=bool)
-        for u in range(U):
-            valid &= grid.legal[cells[:, u][:, None], moves_j[None, :, u]]
-            if u + 1 < U:
-                same = cells[:, u] == cells[:, u + 1]
-                valid &= ~same[:, None] | (codes_j[None, :, u] <= codes_j[None, :, u + 1])
-        state_i, action_i = np.nonzero(valid)
+        state_i, action_i = np.nonzero(_valid_actions(grid, cells, joint))
         batch = SwarmState(cells[state_i], ages[state_i], np.full(state_i.size, t, dtype=np.int64))
         out = sim.step(batch, moves_j[action_i], clusters_j[action_i])
         next_cells = np.sort(out.state.cells, axis=1)
-        keys = _keys(next_cells, out.state.ages, grid.n_cells, A)
-        uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        keys = _keys(next_cells, out.state.ages, grid.n_cells, a_max)
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
         cost = np.full((n, n_actions), np.inf)
         cost[state_i, action_i] = out.cost
         nxt = np.full((n, n_actions), -1, dtype=np.int64)
         nxt[state_i, action_i] = inverse.ravel()
         layers.append((cells, ages, cost, nxt))
         cells, ages = next_cells[first], out.state.ages[first]
-    n_states = sum(layer[0].shape[0] for layer in layers) + cells.shape[0]
+    return layers, cells.shape[0]
 
-    # ---- backward induction
-    value = np.zeros(cells.shape[0])
+
+def _backward(layers, n_last: int) -> tuple[float, list[np.ndarray]]:
+    """Backward induction: the optimal summed cost, and each frame's best action per state."""
+    value = np.zeros(n_last)
     best = []
     for _cells, _ages, cost, nxt in reversed(layers):
         q = cost + np.where(nxt >= 0, value[np.maximum(nxt, 0)], np.inf)
@@ -143,11 +169,16 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
         value = q[np.arange(q.shape[0]), a_star]
         best.append(a_star)
     best.reverse()
-    total = float(value[0])
+    return float(value[0]), best
 
-    # ---- decode: follow the optimal actions, giving sorted positions back to the UAVs
-    actual = start.cells[0].copy()
+
+def _decode(sim: SwarmSimulator, joint, layers, best) -> Plan:
+    """Follow the optimal actions, giving the sorted positions back to the UAVs."""
+    moves_j, clusters_j, _ = joint
+    instance = sim.instance
+    actual = sim.reset(1).cells[0].copy()
     index = 0
+    T, U = sim.horizon, sim.n_uavs
     moves = np.empty((T, U), dtype=np.int64)
     clusters = np.empty((T, U), dtype=np.int64)
     for t in range(T):
@@ -155,20 +186,6 @@ def solve_dp(instance: Instance, max_transitions: int = MAX_TRANSITIONS) -> Refe
         a = best[t][index]
         moves[t, perm] = moves_j[a]
         clusters[t, perm] = clusters_j[a]
-        actual = grid.next_cell[actual, moves[t]]
+        actual = instance.grid.next_cell[actual, moves[t]]
         index = layers[t][3][index, a]
-    plan = Plan(moves, clusters, instance_digest=instance.digest, meta={"method": "dp"})
-    objective = evaluate_plan(instance, plan).objective
-    plan.meta["objective"] = objective
-    bound = min(total / T, objective)
-    return ReferenceResult(
-        method="dp",
-        status=OPTIMAL,
-        objective=objective,
-        bound=bound,
-        gap=relative_gap(objective, bound),
-        plan=plan,
-        solve_time_s=time.perf_counter() - t0,
-        nodes=n_states,
-        extra={"dp_value": total / T, "states": n_states, "joint_actions": n_actions},
-    )
+    return Plan(moves, clusters, instance_digest=instance.digest, meta={"method": "dp"})

@@ -97,9 +97,41 @@ class ReferenceResult:
         if (self.plan is None) != (self.objective is None):
             raise ValueError("a result has an objective exactly when it has a plan")
 
-    @property
-    def has_plan(self) -> bool:
-        return self.plan is not None
+    @classmethod
+    def solved(
+        cls, method, status, plan, objective, bound, solve_time_s, /, nodes=None, **extra
+    ) -> ReferenceResult:
+        """A result from its plan and objective (or None) and its bound (or None); ``gap`` is
+        the one they achieve (:func:`relative_gap`)."""
+        return cls(
+            method=method,
+            status=status,
+            objective=objective,
+            bound=bound,
+            gap=relative_gap(objective, bound),
+            plan=plan,
+            solve_time_s=solve_time_s,
+            nodes=nodes,
+            extra=extra,
+        )
+
+    @classmethod
+    def lower_bound(
+        cls, method: str, bound: float, solve_time_s: float, /, **extra
+    ) -> ReferenceResult:
+        """A result that proves ``bound`` (status ``"bound"``) and holds no plan; ``extra``
+        takes any keyword (``bound`` too: the kind of bound, as the bounds name it)."""
+        return cls(
+            method=method,
+            status=BOUND,
+            objective=None,
+            bound=float(bound),
+            gap=None,
+            plan=None,
+            solve_time_s=solve_time_s,
+            nodes=None,
+            extra=extra,
+        )
 
     def to_dict(self) -> dict:
         """JSON-ready summary; the plan is included as its file body (or None)."""

@@ -34,7 +34,8 @@ from aoi_opt.geometry import HOVER
 from aoi_opt.instance import Instance
 from aoi_opt.milp import solve_milp
 from aoi_opt.plan import Plan
-from aoi_opt.policy import BasePolicy
+from aoi_opt.policy import Planner
+from aoi_opt.rollout import rollout
 from aoi_opt.simulator import SwarmState
 from aoi_opt.validate import as_float, as_int
 
@@ -43,7 +44,7 @@ from .greedy import GreedyPlanner
 __all__ = ["RecedingHorizon"]
 
 
-class RecedingHorizon(BasePolicy):
+class RecedingHorizon(Planner):
     """Receding-horizon MILP planner (module docstring).
 
     Parameters
@@ -95,10 +96,12 @@ class RecedingHorizon(BasePolicy):
         # policy deterministic (same state, same action) and repeated episodes cheap.
         self._cache = {}
 
+    def fit(self, instance: Instance) -> None:
+        """Plan for ``instance`` from now on (the memo of window solves starts empty)."""
+        self.instance = instance
+        self._cache = {}
+
     def reset(self, sim, batch, rng):
-        if sim.instance is not self.instance and sim.instance.digest != self.instance.digest:
-            self.instance = sim.instance
-            self._cache = {}
         super().reset(sim, batch, rng)
         self._segments = [None] * batch  # per episode: (first frame, moves (H, U), clusters)
 
@@ -132,16 +135,12 @@ class RecedingHorizon(BasePolicy):
 
     def _greedy_window(self, cells: np.ndarray, ages: np.ndarray, frame: int, horizon: int) -> Plan:
         """The greedy planner's next ``horizon`` decisions from this state, as a window plan."""
-        greedy = GreedyPlanner(self.instance)
-        greedy.reset(self.sim, 1, np.random.default_rng(0))
         state = SwarmState(cells[None].copy(), ages[None].copy(), np.array([frame]))
-        moves = np.empty((horizon, cells.size), dtype=np.int64)
-        clusters = np.empty_like(moves)
-        for t in range(horizon):
-            m, k = greedy.act(state)
-            moves[t], clusters[t] = m[0], k[0]
-            state = self.sim.step(state, m, k).state
-        return Plan(moves, clusters)
+        frames = list(rollout(GreedyPlanner(self.instance), self.sim, start=state, frames=horizon))
+        return Plan(
+            np.array([f.moves[0] for f in frames], dtype=np.int64).reshape(horizon, cells.size),
+            np.array([f.clusters[0] for f in frames], dtype=np.int64).reshape(horizon, cells.size),
+        )
 
     def act(self, state):
         batch, n_uavs = state.cells.shape

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from aoi_opt.cli import (
     Command,
+    add_episode_arguments,
     add_instance_arguments,
     instance_from_args,
     nonnegative_int,
@@ -62,6 +63,15 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _config_flags(g, rows, docs: dict, defaults) -> None:
+    """One flag per row ``(flag, TrainConfig field, type, metavar, default)``; the help is the
+    field's doc and its default (none shown for a field left to the budget)."""
+    for flag, name, kind, metavar, default in rows:
+        shown = getattr(defaults, name)
+        help_text = docs[name] + ("" if shown is None else f" (default: {shown})")
+        g.add_argument(flag, type=kind, default=default, metavar=metavar, help=help_text)
+
+
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``aoi-opt train``."""
     docs = TrainConfig.field_docs()
@@ -70,27 +80,12 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--scheme", choices=SCHEMES, default=None, help="learning scheme (required unless --resume)"
     )
-    g.add_argument(
-        "--episodes",
-        type=positive_int,
-        default=None,
-        metavar="N",
-        help=f"{docs['episodes']} (default: {d.episodes})",
-    )
-    g.add_argument(
-        "--envs",
-        type=positive_int,
-        default=d.envs,
-        metavar="B",
-        help=docs["envs"],
-    )
-    g.add_argument(
-        "--train-seed",
-        type=nonnegative_int,
-        default=d.seed,
-        metavar="S",
-        help=f"{docs['seed']} (default: {d.seed})",
-    )
+    rows = [
+        ("--episodes", "episodes", positive_int, "N", None),  # None: the checkpoint's on resume
+        ("--envs", "envs", positive_int, "B", d.envs),
+        ("--train-seed", "seed", nonnegative_int, "S", d.seed),
+    ]
+    _config_flags(g, rows, docs, d)
     g.add_argument(
         "--train-seeds",
         type=_seed_list,
@@ -100,34 +95,13 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         "with its own replay, streams, metrics and checkpoints under OUT/seed-S "
         "(replaces --train-seed)",
     )
-    g.add_argument(
-        "--eval-every",
-        type=nonnegative_int,
-        default=d.eval_every,
-        metavar="N",
-        help=f"{docs['eval_every']} (default: {d.eval_every})",
-    )
-    g.add_argument(
-        "--eval-episodes",
-        type=positive_int,
-        default=d.eval_episodes,
-        metavar="N",
-        help=f"{docs['eval_episodes']} (default: {d.eval_episodes})",
-    )
-    g.add_argument(
-        "--eval-seed",
-        type=nonnegative_int,
-        default=d.eval_seed,
-        metavar="S",
-        help=f"{docs['eval_seed']} (default: {d.eval_seed})",
-    )
-    g.add_argument(
-        "--checkpoint-every",
-        type=nonnegative_int,
-        default=d.checkpoint_every,
-        metavar="N",
-        help=f"{docs['checkpoint_every']} (default: {d.checkpoint_every})",
-    )
+    rows = [
+        ("--eval-every", "eval_every", nonnegative_int, "N", d.eval_every),
+        ("--eval-episodes", "eval_episodes", positive_int, "N", d.eval_episodes),
+        ("--eval-seed", "eval_seed", nonnegative_int, "S", d.eval_seed),
+        ("--checkpoint-every", "checkpoint_every", nonnegative_int, "N", d.checkpoint_every),
+    ]
+    _config_flags(g, rows, docs, d)
     g.add_argument(
         "--out",
         default=None,
@@ -140,13 +114,14 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue from DIR/checkpoint.pt (--episodes may raise the budget)",
     )
-    g.add_argument(
-        "--threads",
-        type=positive_int,
-        default=d.threads,
-        metavar="N",
-        help=f"{docs['threads']} (default: {d.threads})",
-    )
+    _config_flags(g, [("--threads", "threads", positive_int, "N", d.threads)], docs, d)
+    _add_device_arguments(g, docs, d)
+    _add_dqn_arguments(p)
+    add_instance_arguments(p)
+
+
+def _add_device_arguments(g, docs: dict, d) -> None:
+    """Device, action-space limit, progress and output format of ``aoi-opt train``."""
     g.add_argument(
         "--device",
         default=d.device,
@@ -167,8 +142,6 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         help="progress bar on stderr (default: when stderr is a terminal)",
     )
     g.add_argument("--json", action="store_true", help="print the final summary as JSON")
-    _add_dqn_arguments(p)
-    add_instance_arguments(p)
 
 
 def _add_dqn_arguments(p: argparse.ArgumentParser) -> None:
@@ -382,23 +355,7 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
         action="append",
         help="checkpoint or policy file (repeatable)",
     )
-    p.add_argument(
-        "--episodes", type=positive_int, default=100, metavar="N", help="episodes (default: 100)"
-    )
-    p.add_argument(
-        "--batch-size",
-        type=positive_int,
-        default=1024,
-        metavar="B",
-        help="episodes simulated at once (default: 1024)",
-    )
-    p.add_argument(
-        "--policy-seed",
-        type=nonnegative_int,
-        default=0,
-        metavar="S",
-        help="seed of the evaluation episodes and of compared policies (default: 0)",
-    )
+    add_episode_arguments(p, seed="seed of the evaluation episodes and of compared policies")
     p.add_argument(
         "--compare",
         action="append",
