@@ -210,31 +210,13 @@ def test_simulate_table(capsys):
 
 def test_simulate_one_episode_has_no_interval(capsys):
     rc, out, _ = run(
-        capsys,
-        "simulate",
-        "--scenario",
-        "tiny",
-        "--policy",
-        "round-robin",
-        "--episodes",
-        1,
-        "--json",
+        capsys, *"simulate --scenario tiny --policy round-robin --episodes 1 --json".split()
     )
     assert rc == 0 and json.loads(out)["objective_ci95"] is None  # NaN is not JSON
 
 
 def test_progress_bar_only_on_request(capsys):
-    argv = [
-        "simulate",
-        "--scenario",
-        "tiny",
-        "--policy",
-        "round-robin",
-        "--episodes",
-        6,
-        "--batch-size",
-        4,
-    ]
+    argv = "simulate --scenario tiny --policy round-robin --episodes 6 --batch-size 4".split()
     rc, out, err = run(capsys, *argv, "--progress")
     assert rc == 0 and "episodes" in err and "P1 objective" in out
     rc, _, err = run(capsys, *argv, "--no-progress")

@@ -6,33 +6,21 @@ import shutil
 
 import numpy as np
 import pytest
+import rl_setup
 import torch
 
-from aoi_opt import Scenario, make_instance
 from rl.checkpoint import CHECKPOINT_NAME, PREVIOUS_NAME, load_checkpoint
-from rl.config import DQNConfig, TrainConfig
+from rl.config import TrainConfig
 from rl.errors import CheckpointError, RLConfigError
 from rl.trainer import Trainer, seed_folder
 
-DQN = DQNConfig(
-    hidden=(16, 16),
-    learning_starts=48,
-    batch_size=16,
-    updates_per_frame=0.25,
-    target_period=5,
-    replay_size=500,
-    double=True,
-)
+DQN = rl_setup.DQN.replace(double=True)
+_cfg = rl_setup.train_config
 
 
 @pytest.fixture(scope="module")
 def inst():
-    return make_instance(Scenario.preset("small", uavs=2, horizon=6), seed=1)
-
-
-def _cfg(scheme, **kw):
-    base = dict(scheme=scheme, episodes=24, envs=4, seed=3, eval_episodes=4, threads=1)
-    return TrainConfig(**{**base, **kw})
+    return rl_setup.small_instance()
 
 
 def _block_equal(batch: Trainer, index: int, alone: Trainer) -> bool:
