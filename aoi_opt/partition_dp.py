@@ -1,0 +1,316 @@
+r"""Plans from a partition of the clusters: each UAV plans its own clusters exactly, by DP.
+
+Rule
+----
+Give every UAV u a group ``G_u`` of clusters, the groups a partition of the C clusters. If
+each UAV serves only its own group (plus, where nothing in its group is worth serving, the
+cheapest cluster from its cell, whose reset P1 counts as a bonus), the AoI of group ``G_u``
+depends on UAV u alone, so P1's summed objective is at most
+
+.. math::  \sum_u J_u, \qquad J_u = \min_{\text{path and services of } u}
+           \sum_t \Big(\sum_{k \in G_u} w_k A_k(t) + pc\,P[c_u(t), k_u(t)]\Big),
+
+with equality unless a "cheapest cluster" service resets a cluster of another group (the
+replay then counts that reset; it can only lower the ages). ``J_u`` is a finite-horizon
+dynamic programme over the states (cell, ages of ``G_u``): arcs are the legal moves times
+the services (one of ``G_u``, or the cheapest cluster), and the ages follow P1's capped
+update exactly. The state space is ``n_cells * K^g`` for g clusters with ages kept in
+``1..K``; ``K`` is ``A_max`` where that fits ``max_states``, else smaller, and then a plan
+that would let an age pass ``K`` is not considered (the DP minimises over a subset of the
+group's plans, so its plan is still legal and its replayed objective is what is reported).
+
+The groups are chosen by local search: start from the groups a given plan serves most
+(each cluster to the UAV that serves it most often), then move one cluster to another
+group or swap two clusters between groups while ``sum_u J_u`` falls, each group's ``J``
+cached. Every plan is replayed in the simulator; the reported objective is the replay.
+
+Complexity: one ``J_u`` costs ``O(T n_cells K^g (g + 6))`` time and ``O(T n_cells K^g)``
+bytes for the argmins.
+
+Examples
+--------
+>>> from aoi_opt import Scenario, make_instance
+>>> inst = make_instance(Scenario.preset("tiny", horizon=6), seed=0)
+>>> res = partition_search(inst, time_limit=20)
+>>> res.objective <= res.extra["start_objective"] + 1e-12
+True
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import numpy as np
+
+from .errors import AoiOptError
+from .instance import Instance
+from .plan import Plan, evaluate_plan
+from .references import FEASIBLE, ReferenceResult
+
+__all__ = ["group_dp", "partition_plan", "groups_of_plan", "partition_search"]
+
+#: Most DP states (cells times age tuples) per group.
+MAX_STATES = 600_000
+
+
+def _age_cap(instance: Instance, size: int, max_states: int) -> int:
+    """Largest age kept (``K``): ``A_max`` if it fits ``max_states``, else the most that does."""
+    s = instance.scenario
+    if size == 0:
+        return s.a_max
+    k = int((max_states / instance.grid.n_cells) ** (1.0 / size))
+    while (k + 1) ** size * instance.grid.n_cells <= max_states:
+        k += 1
+    while k > 1 and k**size * instance.grid.n_cells > max_states:
+        k -= 1
+    return max(1, min(s.a_max, k))
+
+
+def _service_power(instance: Instance) -> np.ndarray:
+    """Power term of one service (objective units, summed over frames): (n_cells, C), inf on
+    no-fly cells."""
+    s = instance.scenario
+    power = instance.service_power * (s.zeta / s.devices)
+    return np.where(instance.grid.allowed[:, None], power, np.inf)
+
+
+def group_dp(
+    instance: Instance,
+    group,
+    start_cell: int,
+    max_states: int = MAX_STATES,
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """``J_u`` of the module docstring and one least plan of one UAV for its group.
+
+    Parameters
+    ----------
+    instance : Instance
+    group : sequence of int
+        The group's clusters (distinct, in ``[0, C)``; may be empty).
+    start_cell : int
+        The UAV's start cell (flat index).
+    max_states : int
+        Most states (cells times age tuples); sets the age cap ``K``.
+
+    Returns
+    -------
+    value : float
+        ``J_u``, summed over frames (objective times T); ``inf`` if no plan keeps the ages
+        within ``K`` (never when ``K >= g``).
+    moves, clusters : ndarray of int64, shape (T,)
+        The UAV's moves and served clusters.
+    """
+    s = instance.scenario
+    grid = instance.grid
+    group = [int(k) for k in group]
+    if len(set(group)) != len(group) or any(not 0 <= k < s.n_clusters for k in group):
+        raise AoiOptError(f"group: got {group}; must be distinct clusters in [0, {s.n_clusters})")
+    T, A, g = s.horizon, s.a_max, len(group)
+    K = _age_cap(instance, g, max_states)
+    power = _service_power(instance)
+    w = instance.cluster_weights[group].astype(float)
+    n_ages = K**g
+    # ages[i, j]: age of the group's j-th cluster in age tuple i (mixed radix, digit = age - 1)
+    digits = np.array(list(itertools.product(range(K), repeat=g)), dtype=np.int64).reshape(
+        n_ages, g
+    )
+    ages = digits + 1
+    radix = K ** np.arange(g - 1, -1, -1, dtype=np.int64)
+    older = np.minimum(ages + 1, A)  # every age one frame later, before the service
+    # Service options: serve the group's j-th cluster (j < g), or the cheapest from the cell.
+    nxt_age, age_cost, serve_power, served = [], [], [], []
+    for j in range(g + 1):
+        new = older.copy()
+        if j < g:
+            new[:, j] = 1
+        ok = (new <= K).all(axis=1)
+        idx = np.where(ok, (np.minimum(new, K) - 1) @ radix, 0)
+        nxt_age.append(idx)
+        age_cost.append(np.where(ok, new @ w, np.inf))
+        if j < g:
+            serve_power.append(power[:, group[j]])
+            served.append(np.full(grid.n_cells, group[j]))
+        else:
+            serve_power.append(power.min(axis=1))
+            served.append(power.argmin(axis=1))
+    value = np.zeros((grid.n_cells, n_ages))  # cost-to-go after the last frame
+    pick_serve = np.empty((T, grid.n_cells, n_ages), dtype=np.int8)
+    pick_move = np.empty((T, grid.n_cells, n_ages), dtype=np.int8)
+    illegal = ~grid.legal
+    for t in range(T - 1, -1, -1):
+        # arrive[c', i]: best service at cell c' (after the move) from age tuple i
+        arrive = np.full((grid.n_cells, n_ages), np.inf)
+        choice = np.zeros((grid.n_cells, n_ages), dtype=np.int8)
+        for j in range(g + 1):
+            cand = age_cost[j][None, :] + serve_power[j][:, None] + value[:, nxt_age[j]]
+            better = cand < arrive
+            arrive = np.where(better, cand, arrive)
+            choice[better] = j
+        pick_serve[t] = choice
+        best = np.full((grid.n_cells, n_ages), np.inf)
+        move = np.zeros((grid.n_cells, n_ages), dtype=np.int8)
+        for m in range(grid.next_cell.shape[1]):
+            cand = arrive[grid.next_cell[:, m]]
+            cand[illegal[:, m]] = np.inf
+            better = cand < best
+            best = np.where(better, cand, best)
+            move[better] = m
+        pick_move[t] = move
+        value = best
+    start_ages = np.full(g, min(s.a_init, A), dtype=np.int64)
+    if (start_ages > K).any():
+        return np.inf, np.zeros(T, np.int64), np.zeros(T, np.int64)
+    i = int((start_ages - 1) @ radix) if g else 0
+    c = int(start_cell)
+    total = float(value[c, i])
+    moves, clusters = np.empty(T, np.int64), np.empty(T, np.int64)
+    for t in range(T):
+        m = int(pick_move[t, c, i])
+        c = int(grid.next_cell[c, m])
+        j = int(pick_serve[t, c, i])
+        moves[t], clusters[t] = m, served[j][c]
+        i = int(nxt_age[j][i])
+    return total, moves, clusters
+
+
+def partition_plan(instance: Instance, groups, max_states: int = MAX_STATES, cache=None):
+    """The plan of a partition (one group per UAV) and its ``sum_u J_u`` (summed units).
+
+    ``cache`` (a dict) keeps each (group, start cell)'s DP between calls.
+    """
+    s = instance.scenario
+    if len(groups) != s.uavs:
+        raise AoiOptError(f"groups: got {len(groups)}; need one per UAV ({s.uavs})")
+    flat = sorted(k for grp in groups for k in grp)
+    if flat != list(range(s.n_clusters)):
+        raise AoiOptError("groups: must be a partition of the clusters 0..C-1")
+    cache = {} if cache is None else cache
+    moves = np.empty((s.horizon, s.uavs), np.int64)
+    clusters = np.empty((s.horizon, s.uavs), np.int64)
+    total = 0.0
+    for u, grp in enumerate(groups):
+        key = (tuple(sorted(grp)), int(instance.start_flat[u]), max_states)
+        if key not in cache:
+            cache[key] = group_dp(instance, key[0], key[1], max_states)
+        value, moves[:, u], clusters[:, u] = cache[key]
+        total += value
+    return Plan(moves, clusters, instance.digest, {"method": "partition-dp"}), total
+
+
+def groups_of_plan(instance: Instance, plan: Plan) -> list[list[int]]:
+    """Each cluster to the UAV that serves it most often in ``plan`` (ties: lowest UAV;
+    never served: the UAV that serves least), as a list of U groups."""
+    s = instance.scenario
+    counts = np.zeros((s.uavs, s.n_clusters), np.int64)
+    for u in range(s.uavs):
+        np.add.at(counts[u], plan.clusters[:, u], 1)
+    groups = [[] for _ in range(s.uavs)]
+    for k in range(s.n_clusters):
+        if counts[:, k].any():
+            groups[int(counts[:, k].argmax())].append(k)
+        else:
+            groups[int(np.argmin([len(grp) for grp in groups]))].append(k)
+    return groups
+
+
+def partition_search(
+    instance: Instance,
+    plan: Plan | None = None,
+    time_limit: float | None = 120.0,
+    max_states: int = MAX_STATES,
+    progress=None,
+) -> ReferenceResult:
+    """Best partition plan found by local search on the groups (module docstring).
+
+    Parameters
+    ----------
+    instance : Instance
+    plan : Plan, optional
+        Plan whose groups start the search (default: the greedy planner's, through
+        :func:`aoi_opt.certify.start_plan`).
+    time_limit : float or None
+        Seconds; the search stops after the group DP that passes it (None: at a local
+        optimum).
+    max_states : int
+        Most DP states per group.
+    progress : callable, optional
+        Called with one line of text at each improvement.
+
+    Returns
+    -------
+    ReferenceResult
+        ``method="partition-dp"``, ``status="feasible"``, the best plan and its replayed
+        objective; ``extra``: ``start_objective`` (the start plan's replay), ``groups``,
+        ``dp_value`` (``sum_u J_u / T``), ``evaluated`` (group DPs run).
+    """
+    if time_limit is not None and not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds or None")
+    start = time.perf_counter()
+    s = instance.scenario
+    if plan is None:
+        from .certify import start_plan
+
+        plan = start_plan(instance)[0]
+    start_obj = evaluate_plan(instance, plan).objective
+    cache: dict = {}
+    groups = [sorted(grp) for grp in groups_of_plan(instance, plan)]
+    best_plan, best_value = partition_plan(instance, groups, max_states, cache)
+
+    def out_of_time() -> bool:
+        return time_limit is not None and time.perf_counter() - start >= time_limit
+
+    improved = True
+    while improved and not out_of_time():
+        improved = False
+        for cand in _neighbours(groups):
+            if out_of_time():
+                break
+            p, value = partition_plan(instance, cand, max_states, cache)
+            if value < best_value - 1e-9:
+                groups, best_plan, best_value, improved = cand, p, value, True
+                if progress is not None:
+                    progress(f"partition {groups}: {value / s.horizon:.6f}")
+                break
+    objective = evaluate_plan(instance, best_plan).objective
+    if objective > start_obj:  # the DP restricts plans; never report worse than the start
+        best_plan, objective = plan, start_obj
+    meta = dict(best_plan.meta)
+    meta.update(method="partition-dp", objective=objective, status=FEASIBLE)
+    final = Plan(best_plan.moves, best_plan.clusters, instance.digest, meta)
+    return ReferenceResult(
+        method="partition-dp",
+        status=FEASIBLE,
+        objective=objective,
+        bound=None,
+        gap=None,
+        plan=final,
+        solve_time_s=time.perf_counter() - start,
+        nodes=None,
+        extra={
+            "start_objective": start_obj,
+            "groups": groups,
+            "dp_value": best_value / s.horizon,
+            "evaluated": len(cache),
+        },
+    )
+
+
+def _neighbours(groups):
+    """Partitions one change away: one cluster moved to another group, or two swapped."""
+    n = len(groups)
+    for a in range(n):
+        for k in groups[a]:
+            for b in range(n):
+                if b != a:
+                    new = [list(grp) for grp in groups]
+                    new[a].remove(k)
+                    new[b] = sorted(new[b] + [k])
+                    yield new
+    for a, b in itertools.combinations(range(n), 2):
+        for k in groups[a]:
+            for q in groups[b]:
+                new = [list(grp) for grp in groups]
+                new[a] = sorted([x for x in new[a] if x != k] + [q])
+                new[b] = sorted([x for x in new[b] if x != q] + [k])
+                yield new
