@@ -11,13 +11,19 @@ Steps, each within its share of the budget (``time_limit``):
    hovering (always legal).
 2. **Bounds that take seconds**: the scheduling bound (:mod:`aoi_opt.bounds`) and the
    trajectory Lagrangian (:mod:`aoi_opt.lagrangian`), aimed at the start plan's objective.
-3. **Neighbourhood search** (:mod:`aoi_opt.lns`): sliding windows of ``lns_window`` frames
-   re-solved exactly, for ``plan_share`` of the budget (it stops early at a local optimum).
+3. **Partition plans** (:mod:`aoi_opt.partition_dp`): each UAV plans a group of clusters
+   exactly by DP, the groups improved by local search, for ``partition_share`` of the
+   budget; then the **neighbourhood search** (:mod:`aoi_opt.lns`): sliding windows of
+   ``lns_window`` frames re-solved exactly from the best plan so far, for ``plan_share`` of
+   the budget (it stops early at a local optimum).
 4. **Full MILP** (:mod:`aoi_opt.milp`), only where its estimated size is at most
    ``max_variables``: warm-started from the best plan, for the rest of the budget; it proves
    small instances optimal.
-5. **Window decomposition bound** (:mod:`aoi_opt.window_bound`): exact MILPs on windows
-   of ``bound_window`` frames priced by the Lagrangian's multipliers, for what is left.
+5. **Window decomposition bound**: exact MILPs on windows of ``bound_window`` frames priced
+   by the Lagrangian's cost-to-go, for what is left: with one price for every inner cut
+   (:mod:`aoi_opt.stationary_bound`, three MILPs, the default ``window_prices="stationary"``)
+   or with each cut's own prices (:mod:`aoi_opt.window_bound`, one MILP per window,
+   ``window_prices="per-cut"``).
 
 Every plan reported is replayed in the simulator (its objective is the replay); every bound
 is one of the proven bounds above; the gap is computed from these two numbers only.
@@ -37,8 +43,10 @@ from .instance import Instance
 from .lagrangian import trajectory_bound
 from .lns import improve_plan
 from .milp import MAX_VARIABLES, estimate_size, solve_milp
+from .partition_dp import partition_search
 from .plan import Plan, evaluate_plan
 from .references import FEASIBLE, OPTIMAL, TIME_LIMIT, ReferenceResult, relative_gap
+from .stationary_bound import stationary_window_bound
 from .window_bound import window_bound
 
 __all__ = ["certify", "start_plan"]
@@ -66,11 +74,13 @@ def certify(
     instance: Instance,
     time_limit: float = 600.0,
     plan: Plan | None = None,
-    plan_share: float = 0.4,
+    plan_share: float = 0.25,
+    partition_share: float = 0.15,
     lns_window: int = 6,
     lns_window_time: float = 20.0,
     bound_window: int = 4,
     lagrangian_iterations: int = 2000,
+    window_prices: str = "stationary",
     threads: int = 1,
     max_variables: int = MAX_VARIABLES,
     progress=None,
@@ -85,15 +95,17 @@ def certify(
         budget; the MILP steps keep to it).
     plan : Plan, optional
         Start plan (default: :func:`start_plan`).
-    plan_share : float
-        Share of the budget for the neighbourhood search, in [0, 1]; the window bound gets
-        the rest.
+    plan_share, partition_share : float
+        Shares of the budget for the neighbourhood search and the partition plans, each in
+        [0, 1], summing to at most 1; the window bound gets the rest.
     lns_window, lns_window_time : int, float
         Frames and seconds per neighbourhood-search window.
     bound_window : int
         Frames per window of the decomposition bound.
     lagrangian_iterations : int
         Subgradient iterations of the trajectory Lagrangian.
+    window_prices : str
+        ``"stationary"`` or ``"per-cut"``: which window bound (step 5).
     threads : int
         HiGHS threads.
     max_variables : int
@@ -112,8 +124,15 @@ def certify(
     """
     if not time_limit > 0:
         raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
-    if not 0 <= plan_share <= 1:
-        raise AoiOptError(f"plan_share: got {plan_share}; must be in [0, 1]")
+    for name, share in (("plan_share", plan_share), ("partition_share", partition_share)):
+        if not 0 <= share <= 1:
+            raise AoiOptError(f"{name}: got {share}; must be in [0, 1]")
+    if plan_share + partition_share > 1:
+        raise AoiOptError(
+            f"plan_share + partition_share: got {plan_share + partition_share}; must be <= 1"
+        )
+    if window_prices not in ("stationary", "per-cut"):
+        raise AoiOptError(f"window_prices: got {window_prices!r}; allowed: 'stationary', 'per-cut'")
     start = time.perf_counter()
     say = progress or (lambda line: None)
     steps: list[dict] = []
@@ -155,7 +174,14 @@ def certify(
             best_bound, bound_method = lag.bound, "trajectory-bound"
         mu = np.asarray(lag.extra["multipliers"])
 
-        budget = left() * plan_share
+        shares = left()
+        budget = shares * partition_share
+        if budget > 1:
+            res = partition_search(instance, best_plan, time_limit=budget)
+            value = note_plan("partition-dp", res.plan, res.solve_time_s)
+            if value < best_obj:
+                best_plan, best_obj, plan_method = res.plan, value, "partition-dp"
+        budget = min(shares * plan_share, left() - shares * (1 - plan_share - partition_share))
         if budget > 1:
             res = improve_plan(
                 instance,
@@ -185,16 +211,17 @@ def certify(
                 if res.bound > best_bound:
                     best_bound, bound_method = res.bound, "milp"
         if left() > 1 and relative_gap(best_obj, best_bound) > OPTIMAL_GAP:
-            res = window_bound(
+            run = stationary_window_bound if window_prices == "stationary" else window_bound
+            res = run(
                 instance,
                 window=bound_window,
                 multipliers=mu,
                 time_limit=left(),
                 threads=threads,
             )
-            note_bound("window-bound", res.bound, res.solve_time_s)
+            note_bound(res.method, res.bound, res.solve_time_s)
             if res.bound > best_bound:
-                best_bound, bound_method = res.bound, "window-bound"
+                best_bound, bound_method = res.bound, res.method
     except KeyboardInterrupt:
         interrupted = True
         say("interrupted: reporting the best plan and bound so far")
