@@ -19,11 +19,14 @@ Steps, each within its share of the budget (``time_limit``):
 4. **Full MILP** (:mod:`aoi_opt.milp`), only where its estimated size is at most
    ``max_variables``: warm-started from the best plan, for the rest of the budget; it proves
    small instances optimal.
-5. **Window decomposition bound**: exact MILPs on windows of ``bound_window`` frames priced
-   by the Lagrangian's cost-to-go, for what is left: with one price for every inner cut
+5. **Window decomposition bound**: exact MILPs on windows of frames priced by the
+   Lagrangian's cost-to-go, for what is left: with one price for every inner cut
    (:mod:`aoi_opt.stationary_bound`, three MILPs, the default ``window_prices="stationary"``)
    or with each cut's own prices (:mod:`aoi_opt.window_bound`, one MILP per window,
-   ``window_prices="per-cut"``).
+   ``window_prices="per-cut"``). Window lengths are tried in the order of ``bound_windows``,
+   each with all the time left, moving on to the next only while every MILP of the last
+   one was solved to optimality (longer windows are stronger and harder); the best bound
+   of those run is kept.
 
 Every plan reported is replayed in the simulator (its objective is the replay); every bound
 is one of the proven bounds above; the gap is computed from these two numbers only.
@@ -74,11 +77,11 @@ def certify(
     instance: Instance,
     time_limit: float = 600.0,
     plan: Plan | None = None,
-    plan_share: float = 0.25,
-    partition_share: float = 0.15,
+    plan_share: float = 0.2,
+    partition_share: float = 0.1,
     lns_window: int = 6,
     lns_window_time: float = 20.0,
-    bound_window: int = 4,
+    bound_windows: tuple[int, ...] = (3, 4, 6, 8, 12),
     lagrangian_iterations: int = 2000,
     window_prices: str = "stationary",
     threads: int = 1,
@@ -100,8 +103,8 @@ def certify(
         [0, 1], summing to at most 1; the window bound gets the rest.
     lns_window, lns_window_time : int, float
         Frames and seconds per neighbourhood-search window.
-    bound_window : int
-        Frames per window of the decomposition bound.
+    bound_windows : sequence of int
+        Frames per window of the decomposition bound, in the order tried (step 5).
     lagrangian_iterations : int
         Subgradient iterations of the trajectory Lagrangian.
     window_prices : str
@@ -210,18 +213,22 @@ def certify(
                 note_bound("milp", res.bound, res.solve_time_s)
                 if res.bound > best_bound:
                     best_bound, bound_method = res.bound, "milp"
-        if left() > 1 and relative_gap(best_obj, best_bound) > OPTIMAL_GAP:
-            run = stationary_window_bound if window_prices == "stationary" else window_bound
+        run = stationary_window_bound if window_prices == "stationary" else window_bound
+        for window in bound_windows:
+            if left() <= 1 or relative_gap(best_obj, best_bound) <= OPTIMAL_GAP:
+                break
             res = run(
                 instance,
-                window=bound_window,
+                window=window,
                 multipliers=mu,
                 time_limit=left(),
                 threads=threads,
             )
-            note_bound(res.method, res.bound, res.solve_time_s)
+            note_bound(f"{res.method} L={window}", res.bound, res.solve_time_s)
             if res.bound > best_bound:
-                best_bound, bound_method = res.bound, res.method
+                best_bound, bound_method = res.bound, f"{res.method} L={window}"
+            if any(row["status"] != "kOptimal" for row in res.extra["windows"]):
+                break  # a longer window would be harder still
     except KeyboardInterrupt:
         interrupted = True
         say("interrupted: reporting the best plan and bound so far")

@@ -19,10 +19,19 @@ update exactly. The state space is ``n_cells * K^g`` for g clusters with ages ke
 that would let an age pass ``K`` is not considered (the DP minimises over a subset of the
 group's plans, so its plan is still legal and its replayed objective is what is reported).
 
-The groups are chosen by local search: start from the groups a given plan serves most
-(each cluster to the UAV that serves it most often), then move one cluster to another
-group or swap two clusters between groups while ``sum_u J_u`` falls, each group's ``J``
-cached. Every plan is replayed in the simulator; the reported objective is the replay.
+The groups are chosen by local search: start from the better of two partitions, the groups
+a given plan serves most (each cluster to the UAV that serves it most often) and the best
+partition for a *periodic* surrogate (below), then move one cluster to another group or
+swap two clusters between groups while ``sum_u J_u`` falls, each group's ``J`` cached.
+Every plan is replayed in the simulator; the reported objective is the replay.
+
+Periodic surrogate: in steady state a UAV that serves its g clusters in turn along a closed
+walk of g cells (each step a legal move or hover) pays per frame ``sum_k w_k (g + 1) / 2``
+in AoI (each age cycles through 1..g) plus ``1/g`` of the walk's least power, the least over
+the walk's cells matched one to one with the clusters. Summed over the groups it ranks
+partitions without a DP; the best partition into U groups of sizes in
+``[floor(C / U) - 1, ceil(C / U) + 1]`` (at most ``max_periodic``) is found exactly by a DP over
+subsets. It only chooses where the search starts: its value is never reported.
 
 Complexity: one ``J_u`` costs ``O(T n_cells K^g (g + 6))`` time and ``O(T n_cells K^g)``
 bytes for the argmins.
@@ -48,7 +57,14 @@ from .instance import Instance
 from .plan import Plan, evaluate_plan
 from .references import FEASIBLE, ReferenceResult
 
-__all__ = ["group_dp", "partition_plan", "groups_of_plan", "partition_search"]
+__all__ = [
+    "group_dp",
+    "partition_plan",
+    "groups_of_plan",
+    "periodic_costs",
+    "best_periodic_partition",
+    "partition_search",
+]
 
 #: Most DP states (cells times age tuples) per group.
 MAX_STATES = 600_000
@@ -214,6 +230,91 @@ def groups_of_plan(instance: Instance, plan: Plan) -> list[list[int]]:
     return groups
 
 
+def _closed_walk_cells(grid, length: int) -> np.ndarray:
+    """Cell multisets of the closed walks of ``length`` frames (each step a legal move),
+    shape (n, length), one row per distinct sorted multiset."""
+    walks = np.flatnonzero(grid.allowed)[:, None]
+    for _ in range(length - 1):
+        ends = walks[:, -1]
+        step = grid.next_cell[ends][:, :, None]  # (n, 5, 1)
+        ok = grid.legal[ends]
+        rows = np.repeat(walks, ok.sum(axis=1), axis=0)
+        walks = np.concatenate([rows, step[ok]], axis=1)
+    # closed: the first cell is one legal move from the last
+    back = (grid.next_cell[walks[:, -1]] == walks[:, :1]) & grid.legal[walks[:, -1]]
+    walks = walks[back.any(axis=1)]
+    return np.unique(np.sort(walks, axis=1), axis=0)
+
+
+def periodic_costs(instance: Instance, sizes) -> dict[tuple[int, ...], float]:
+    """Periodic surrogate (module docstring) per frame of every group of each size in
+    ``sizes`` (each in 1..5), keyed by the sorted group."""
+    s = instance.scenario
+    power = _service_power(instance)
+    w = instance.cluster_weights.astype(float)
+    out = {}
+    for g in sizes:
+        if not 1 <= g <= 5:
+            raise AoiOptError(f"sizes: got {g}; each must be in 1..5")
+        walks = _closed_walk_cells(instance.grid, g)
+        perms = np.array(list(itertools.permutations(range(g))))
+        for group in itertools.combinations(range(s.n_clusters), g):
+            sub = power[:, group]  # (n_cells, g)
+            # least over walks and one-to-one matchings of the walk's cells with the group
+            cost = np.full(len(walks), np.inf)
+            for perm in perms:
+                cost = np.minimum(cost, sub[walks, perm[None, :]].sum(axis=1))
+            out[group] = float(w[list(group)].sum() * (g + 1) / 2 + cost.min() / g)
+    return out
+
+
+def best_periodic_partition(instance: Instance, max_periodic: int = 5) -> list[list[int]] | None:
+    """The partition into U groups least in the periodic surrogate (module docstring), by a DP
+    over subsets; None when C > 16 or no partition fits the sizes."""
+    s = instance.scenario
+    C, U = s.n_clusters, s.uavs
+    if C > 16:
+        return None
+    low = max(1, C // U)
+    high = min(max_periodic, -(-C // U))
+    if low > high:
+        return None
+    costs = periodic_costs(instance, range(low, high + 1))
+    cost = np.full(1 << C, np.inf)
+    for group, value in costs.items():
+        cost[sum(1 << k for k in group)] = value
+    # best[j][mask]: least cost of covering mask by j groups; the group holding mask's
+    # lowest cluster is chosen first so each partition is counted once
+    full = (1 << C) - 1
+    best = [dict() for _ in range(U + 1)]
+    best[0][0] = (0.0, None)
+
+    def solve(j: int, mask: int):
+        if mask in best[j]:
+            return best[j][mask][0]
+        value, pick = np.inf, None
+        if j > 0 and mask:
+            low_bit = mask & -mask
+            sub = mask
+            while sub:
+                if sub & low_bit and np.isfinite(cost[sub]):
+                    v = cost[sub] + solve(j - 1, mask ^ sub)
+                    if v < value:
+                        value, pick = v, sub
+                sub = (sub - 1) & mask
+        best[j][mask] = (value, pick)
+        return value
+
+    if not np.isfinite(solve(U, full)):
+        return None
+    groups, mask = [], full
+    for j in range(U, 0, -1):
+        pick = best[j][mask][1]
+        groups.append([k for k in range(C) if pick >> k & 1])
+        mask ^= pick
+    return groups
+
+
 def partition_search(
     instance: Instance,
     plan: Plan | None = None,
@@ -256,6 +357,11 @@ def partition_search(
     cache: dict = {}
     groups = [sorted(grp) for grp in groups_of_plan(instance, plan)]
     best_plan, best_value = partition_plan(instance, groups, max_states, cache)
+    periodic = best_periodic_partition(instance)
+    if periodic is not None:
+        p, value = partition_plan(instance, periodic, max_states, cache)
+        if value < best_value:
+            groups, best_plan, best_value = periodic, p, value
 
     def out_of_time() -> bool:
         return time_limit is not None and time.perf_counter() - start >= time_limit

@@ -192,16 +192,16 @@ def certify_table(uavs: list[int], seconds: float, threads: int) -> None:
         f"# certify, paper preset, seed 0, budget {seconds:.0f} s, HiGHS threads {threads},"
         f" {os.cpu_count()} cores, load average {load:.2f} (shared machine)"
     )
-    print(f"{'U':>3} {'method':<18} {'plan':>9} {'bound':>9} {'time s':>7}")
+    print(f"{'U':>3} {'method':<30} {'plan':>9} {'bound':>9} {'time s':>7}")
     for u in uavs:
         inst = make_instance(Scenario.preset("paper", uavs=u), seed=0)
         res = certify(inst, time_limit=seconds, threads=threads)
         for step in res.extra["steps"]:
             plan = f"{step['objective']:.5f}" if "objective" in step else ""
             bound = f"{step['bound']:.5f}" if "bound" in step else ""
-            print(f"{u:>3} {step['method']:<18} {plan:>9} {bound:>9} {step['seconds']:>7.1f}")
+            print(f"{u:>3} {step['method']:<30} {plan:>9} {bound:>9} {step['seconds']:>7.1f}")
         print(
-            f"{u:>3} {'certificate':<18} {res.objective:>9.5f} {res.bound:>9.5f}"
+            f"{u:>3} {'certificate':<30} {res.objective:>9.5f} {res.bound:>9.5f}"
             f" {res.solve_time_s:>7.1f}  gap {100 * res.gap:.2f}%"
             f" (plan: {res.extra['plan_method']}; bound: {res.extra['bound_method']})",
             flush=True,

@@ -36,7 +36,7 @@ def test_certify_without_the_full_milp_brackets_the_optimum(small):
     assert res.gap == pytest.approx(relative_gap(res.objective, res.bound))
     methods = {step["method"] for step in res.extra["steps"]}
     assert {"greedy", "scheduling-bound", "trajectory-bound", "partition-dp", "lns"} <= methods
-    assert "stationary-window-bound" in methods
+    assert any(m.startswith("stationary-window-bound L=") for m in methods)
     assert "milp" not in methods
     for step in res.extra["steps"]:  # every step's own claim holds too
         assert step.get("bound", -1.0) <= opt + 1e-7

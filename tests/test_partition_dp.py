@@ -11,7 +11,14 @@ from test_bounds import exact_optimum, random_tiny_scenarios
 from aoi_opt import Scenario, make_instance
 from aoi_opt.errors import AoiOptError
 from aoi_opt.milp import solve_milp
-from aoi_opt.partition_dp import group_dp, groups_of_plan, partition_plan, partition_search
+from aoi_opt.partition_dp import (
+    best_periodic_partition,
+    group_dp,
+    groups_of_plan,
+    partition_plan,
+    partition_search,
+    periodic_costs,
+)
 from aoi_opt.plan import evaluate_plan
 
 
@@ -66,3 +73,24 @@ def test_bad_groups_are_refused():
         partition_plan(inst, [[0]] + [[] for _ in range(inst.scenario.uavs - 1)])
     with pytest.raises(AoiOptError, match="group"):
         group_dp(inst, [0, 0], 0)
+
+
+def test_best_periodic_partition_is_the_least_by_enumeration():
+    inst = make_instance(Scenario.preset("small"), seed=0)  # C = 4, U = 2: groups of 2
+    s = inst.scenario
+    costs = periodic_costs(inst, [2])
+    best = best_periodic_partition(inst)
+    assert sorted(k for grp in best for k in grp) == list(range(s.n_clusters))
+    value = sum(costs[tuple(grp)] for grp in best)
+    brute = min(costs[g] + costs[tuple(sorted(set(range(4)) - set(g)))] for g in costs)
+    assert value == pytest.approx(brute)
+
+
+def test_periodic_cost_of_one_cluster_is_hovering_at_its_best_cell():
+    inst = make_instance(Scenario.preset("small"), seed=0)
+    s = inst.scenario
+    power = inst.service_power * (s.zeta / s.devices)
+    costs = periodic_costs(inst, [1])
+    for k in range(s.n_clusters):
+        best = power[inst.grid.allowed, k].min()
+        assert costs[(k,)] == pytest.approx(inst.cluster_weights[k] + best)
