@@ -47,10 +47,10 @@ import numpy as np
 from .bounds import _reach_steps
 from .errors import AoiOptError
 from .instance import Instance
-from .lagrangian import lagrangian_potentials, trajectory_bound, trajectory_lagrangian
+from .lagrangian import lagrangian_potentials, trajectory_lagrangian
 from .milp import FreeStart, build_model
 from .references import BOUND, ReferenceResult
-from .window_bound import _window_value, start_states, window_cuts
+from .window_bound import _window_value, checked_multipliers, start_states, window_cuts
 
 __all__ = ["union_start_states", "stationary_window_bound"]
 
@@ -120,20 +120,12 @@ def stationary_window_bound(
     start = time.perf_counter()
     s = instance.scenario
     T = s.horizon
-    if int(window) != window or window < 1:
-        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
-    if time_limit is not None and not time_limit > 0:
-        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    mu = checked_multipliers(instance, window, time_limit, multipliers, iterations, target)
     cuts = window_cuts(T, int(window))
     m = len(cuts) - 1
     at = cuts[m // 2] if at is None else int(at)
     if not 0 <= at < T:
         raise AoiOptError(f"at: got {at}; must be in [0, {T})")
-    if multipliers is None:
-        multipliers = np.asarray(
-            trajectory_bound(instance, iterations=iterations, target=target).extra["multipliers"]
-        )
-    mu = np.asarray(multipliers, dtype=float)
     lag = trajectory_lagrangian(instance, mu)
     age_value, cell_value = lagrangian_potentials(instance, mu)
     prices = (age_value[at], np.where(np.isfinite(cell_value[at]), cell_value[at], 0.0))

@@ -112,6 +112,20 @@ def _window_value(model, time_limit, rel_gap, threads):
     return (float(dual) + model.offset) * model.horizon, status
 
 
+def checked_multipliers(instance, window, time_limit, multipliers, iterations, target):
+    """Check a window bound's ``window`` and ``time_limit``; return the multipliers given, or
+    else the trajectory bound's (``iterations``, ``target``), as a (T, C) array."""
+    if int(window) != window or window < 1:
+        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
+    if time_limit is not None and not time_limit > 0:
+        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    if multipliers is None:
+        multipliers = trajectory_bound(instance, iterations=iterations, target=target).extra[
+            "multipliers"
+        ]
+    return np.asarray(multipliers, dtype=float)
+
+
 def window_bound(
     instance: Instance,
     window: int = 6,
@@ -152,15 +166,7 @@ def window_bound(
     """
     start = time.perf_counter()
     s = instance.scenario
-    if int(window) != window or window < 1:
-        raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
-    if time_limit is not None and not time_limit > 0:
-        raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
-    if multipliers is None:
-        multipliers = np.asarray(
-            trajectory_bound(instance, iterations=iterations, target=target).extra["multipliers"]
-        )
-    mu = np.asarray(multipliers, dtype=float)
+    mu = checked_multipliers(instance, window, time_limit, multipliers, iterations, target)
     lag = trajectory_lagrangian(instance, mu)
     age_value, cell_value = lagrangian_potentials(instance, mu)
     from .bounds import _reach_steps
