@@ -53,6 +53,7 @@ import time
 import numpy as np
 
 from .errors import AoiOptError
+from .geometry import HOVER
 from .instance import Instance
 from .plan import Plan, evaluate_plan
 from .references import FEASIBLE, ReferenceResult
@@ -113,9 +114,9 @@ def group_dp(
     -------
     value : float
         ``J_u``, summed over frames (objective times T); ``inf`` if no plan keeps the ages
-        within ``K`` (never when ``K >= g``).
+        within ``K`` (possible only when ``K < g`` and ``K < A_max``).
     moves, clusters : ndarray of int64, shape (T,)
-        The UAV's moves and served clusters.
+        The UAV's moves and served clusters (hovering and cluster 0 where ``value`` is inf).
     """
     s = instance.scenario
     grid = instance.grid
@@ -124,6 +125,9 @@ def group_dp(
         raise AoiOptError(f"group: got {group}; must be distinct clusters in [0, {s.n_clusters})")
     T, A, g = s.horizon, s.a_max, len(group)
     K = _age_cap(instance, g, max_states)
+    if g > K and K < A and T >= K:
+        # in the first K frames some cluster goes unserved and passes age K: no plan
+        return np.inf, np.full(T, HOVER, np.int64), np.zeros(T, np.int64)
     power = _service_power(instance)
     w = instance.cluster_weights[group].astype(float)
     n_ages = K**g
@@ -176,10 +180,12 @@ def group_dp(
         value = best
     start_ages = np.full(g, min(s.a_init, A), dtype=np.int64)
     if (start_ages > K).any():
-        return np.inf, np.zeros(T, np.int64), np.zeros(T, np.int64)
+        return np.inf, np.full(T, HOVER, np.int64), np.zeros(T, np.int64)
     i = int((start_ages - 1) @ radix) if g else 0
     c = int(start_cell)
     total = float(value[c, i])
+    if not np.isfinite(total):  # no plan keeps the ages within K: a legal placeholder
+        return np.inf, np.full(T, HOVER, np.int64), np.zeros(T, np.int64)
     moves, clusters = np.empty(T, np.int64), np.empty(T, np.int64)
     for t in range(T):
         m = int(pick_move[t, c, i])

@@ -94,3 +94,15 @@ def test_periodic_cost_of_one_cluster_is_hovering_at_its_best_cell():
     for k in range(s.n_clusters):
         best = power[inst.grid.allowed, k].min()
         assert costs[(k,)] == pytest.approx(inst.cluster_weights[k] + best)
+
+
+def test_groups_too_large_for_the_state_budget_keep_the_start_plan():
+    # K = 2 ages for 4 clusters: no plan keeps the ages within K, so the DP has no plan and
+    # the search reports the start plan.
+    inst = make_instance(Scenario.preset("small", uavs=1), seed=0)
+    small_budget = inst.grid.n_cells * 2**4
+    value, moves, _ = group_dp(inst, range(4), inst.start_flat[0], max_states=small_budget)
+    assert value == np.inf and (moves == 4).all()
+    res = partition_search(inst, time_limit=10, max_states=small_budget)
+    assert res.objective == res.extra["start_objective"]
+    assert evaluate_plan(inst, res.plan).objective == res.objective
