@@ -11,13 +11,22 @@ Steps, each within its share of the budget (``time_limit``):
    hovering (always legal).
 2. **Bounds that take seconds**: the scheduling bound (:mod:`aoi_opt.bounds`) and the
    trajectory Lagrangian (:mod:`aoi_opt.lagrangian`), aimed at the start plan's objective.
-3. **Neighbourhood search** (:mod:`aoi_opt.lns`): sliding windows of ``lns_window`` frames
-   re-solved exactly, for ``plan_share`` of the budget (it stops early at a local optimum).
+3. **Partition plans** (:mod:`aoi_opt.partition_dp`): each UAV plans a group of clusters
+   exactly by DP, the groups improved by local search, for ``partition_share`` of the
+   budget; then the **neighbourhood search** (:mod:`aoi_opt.lns`): sliding windows of
+   ``lns_window`` frames re-solved exactly from the best plan so far, for ``plan_share`` of
+   the budget (it stops early at a local optimum).
 4. **Full MILP** (:mod:`aoi_opt.milp`), only where its estimated size is at most
    ``max_variables``: warm-started from the best plan, for the rest of the budget; it proves
    small instances optimal.
-5. **Window decomposition bound** (:mod:`aoi_opt.window_bound`): exact MILPs on windows
-   of ``bound_window`` frames priced by the Lagrangian's multipliers, for what is left.
+5. **Window decomposition bound**: exact MILPs on windows of frames priced by the
+   Lagrangian's cost-to-go, for what is left: with one price for every inner cut
+   (:mod:`aoi_opt.stationary_bound`, three MILPs, the default ``window_prices="stationary"``)
+   or with each cut's own prices (:mod:`aoi_opt.window_bound`, one MILP per window,
+   ``window_prices="per-cut"``). Window lengths are tried in the order of ``bound_windows``,
+   each with all the time left, moving on to the next only while every MILP of the last
+   one was solved to optimality (longer windows are stronger and harder); the best bound
+   of those run is kept.
 
 Every plan reported is replayed in the simulator (its objective is the replay); every bound
 is one of the proven bounds above; the gap is computed from these two numbers only.
@@ -32,13 +41,15 @@ import numpy as np
 
 from .bounds import scheduling_bound
 from .errors import AoiOptError
-from .geometry import HOVER
 from .instance import Instance
 from .lagrangian import trajectory_bound
 from .lns import improve_plan
 from .milp import MAX_VARIABLES, estimate_size, solve_milp
+from .partition_dp import partition_search
 from .plan import Plan, evaluate_plan
 from .references import FEASIBLE, OPTIMAL, TIME_LIMIT, ReferenceResult, relative_gap
+from .start import start_plan
+from .stationary_bound import stationary_window_bound
 from .window_bound import window_bound
 
 __all__ = ["certify", "start_plan"]
@@ -47,30 +58,17 @@ __all__ = ["certify", "start_plan"]
 OPTIMAL_GAP = 1e-6
 
 
-def start_plan(instance: Instance) -> tuple[Plan, str]:
-    """The greedy planner's plan if it is registered, else round robin while hovering."""
-    from .registry import make_policy, policy_names
-
-    if "greedy" in policy_names():
-        policy = make_policy("greedy", instance)
-        if hasattr(policy, "plan"):
-            return policy.plan(instance), "greedy"
-    s = instance.scenario
-    t = np.arange(s.horizon)[:, None]
-    u = np.arange(s.uavs)[None, :]
-    clusters = (t * s.uavs + u) % s.n_clusters
-    return Plan(np.full((s.horizon, s.uavs), HOVER), clusters, instance.digest), "round-robin"
-
-
 def certify(
     instance: Instance,
     time_limit: float = 600.0,
     plan: Plan | None = None,
-    plan_share: float = 0.4,
+    plan_share: float = 0.2,
+    partition_share: float = 0.05,
     lns_window: int = 6,
     lns_window_time: float = 20.0,
-    bound_window: int = 4,
+    bound_windows: tuple[int, ...] = (4, 6, 8, 10, 12),
     lagrangian_iterations: int = 2000,
+    window_prices: str = "stationary",
     threads: int = 1,
     max_variables: int = MAX_VARIABLES,
     progress=None,
@@ -85,15 +83,17 @@ def certify(
         budget; the MILP steps keep to it).
     plan : Plan, optional
         Start plan (default: :func:`start_plan`).
-    plan_share : float
-        Share of the budget for the neighbourhood search, in [0, 1]; the window bound gets
-        the rest.
+    plan_share, partition_share : float
+        Shares of the budget for the neighbourhood search and the partition plans, each in
+        [0, 1], summing to at most 1; the window bound gets the rest.
     lns_window, lns_window_time : int, float
         Frames and seconds per neighbourhood-search window.
-    bound_window : int
-        Frames per window of the decomposition bound.
+    bound_windows : sequence of int
+        Frames per window of the decomposition bound, in the order tried (step 5).
     lagrangian_iterations : int
         Subgradient iterations of the trajectory Lagrangian.
+    window_prices : str
+        ``"stationary"`` or ``"per-cut"``: which window bound (step 5).
     threads : int
         HiGHS threads.
     max_variables : int
@@ -110,7 +110,7 @@ def certify(
         ``extra``: ``plan_method``, ``bound_method`` (which method made each), ``steps`` (one
         row per method: ``method``, ``objective`` or ``bound``, ``seconds``), ``interrupted``.
     """
-    _check_options(time_limit, plan_share)
+    _check_options(time_limit, plan_share, partition_share, window_prices)
     cert = _Certificate(instance, time_limit, progress)
     t = time.perf_counter()
     plan, plan_method = (
@@ -119,33 +119,28 @@ def certify(
     cert.note_plan(plan_method, plan, time.perf_counter() - t, first=True)
     try:
         mu = _lagrangian_steps(cert, lagrangian_iterations)
-        budget = cert.left() * plan_share
-        if budget > 1:
-            res = improve_plan(
-                instance,
-                cert.plan,
-                window=lns_window,
-                time_limit=budget,
-                window_time=lns_window_time,
-                threads=threads,
-            )
-            cert.note_plan(f"lns from {cert.plan_method}", res.plan, res.solve_time_s, "lns")
+        _plan_steps(cert, plan_share, partition_share, lns_window, lns_window_time, threads)
         if estimate_size(instance) <= max_variables and cert.left() > 1:
             _milp_step(cert, threads, max_variables)
-        if cert.left() > 1 and relative_gap(cert.objective, cert.bound) > OPTIMAL_GAP:
-            res = window_bound(instance, bound_window, mu, time_limit=cert.left(), threads=threads)
-            cert.note_bound("window-bound", res.bound, res.solve_time_s)
+        _window_steps(cert, mu, bound_windows, window_prices, threads)
     except KeyboardInterrupt:
         cert.interrupted = True
         cert.say("interrupted: reporting the best plan and bound so far")
     return cert.result()
 
 
-def _check_options(time_limit: float, plan_share: float) -> None:
+def _check_options(time_limit, plan_share, partition_share, window_prices) -> None:
     if not time_limit > 0:
         raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
-    if not 0 <= plan_share <= 1:
-        raise AoiOptError(f"plan_share: got {plan_share}; must be in [0, 1]")
+    for name, share in (("plan_share", plan_share), ("partition_share", partition_share)):
+        if not 0 <= share <= 1:
+            raise AoiOptError(f"{name}: got {share}; must be in [0, 1]")
+    if plan_share + partition_share > 1:
+        raise AoiOptError(
+            f"plan_share + partition_share: got {plan_share + partition_share}; must be <= 1"
+        )
+    if window_prices not in ("stationary", "per-cut"):
+        raise AoiOptError(f"window_prices: got {window_prices!r}; allowed: 'stationary', 'per-cut'")
 
 
 class _Certificate:
@@ -235,3 +230,39 @@ def _milp_step(cert: _Certificate, threads: int, max_variables: int) -> None:
         cert.note_plan("milp", res.plan, res.solve_time_s)
     if res.bound is not None:
         cert.note_bound("milp", res.bound, res.solve_time_s)
+
+
+def _plan_steps(cert, plan_share, partition_share, lns_window, lns_window_time, threads) -> None:
+    """Partition plans for ``partition_share`` of the time left, then the neighbourhood
+    search from the best plan so far for ``plan_share`` of it (never eating into the share
+    the window bound keeps)."""
+    shares = cert.left()
+    budget = shares * partition_share
+    if budget > 1:
+        res = partition_search(cert.instance, cert.plan, time_limit=budget)
+        cert.note_plan("partition-dp", res.plan, res.solve_time_s)
+    budget = min(shares * plan_share, cert.left() - shares * (1 - plan_share - partition_share))
+    if budget > 1:
+        res = improve_plan(
+            cert.instance,
+            cert.plan,
+            window=lns_window,
+            time_limit=budget,
+            window_time=lns_window_time,
+            threads=threads,
+        )
+        cert.note_plan(f"lns from {cert.plan_method}", res.plan, res.solve_time_s, "lns")
+
+
+def _window_steps(cert, mu, bound_windows, window_prices, threads) -> None:
+    """The window bound at each length in turn, while the last one's MILPs all solved."""
+    run = stationary_window_bound if window_prices == "stationary" else window_bound
+    for window in bound_windows:
+        if cert.left() <= 1 or relative_gap(cert.objective, cert.bound) <= OPTIMAL_GAP:
+            break
+        res = run(
+            cert.instance, window=window, multipliers=mu, time_limit=cert.left(), threads=threads
+        )
+        cert.note_bound(f"{res.method} L={window}", res.bound, res.solve_time_s)
+        if any(row["status"] != "kOptimal" for row in res.extra["windows"]):
+            break  # a longer window would be harder still

@@ -96,7 +96,7 @@ def start_states(instance: Instance, t: int, reach_steps: np.ndarray, prices) ->
     )
 
 
-def _window_value(model, time_limit, rel_gap, threads):
+def window_value(model, time_limit, rel_gap, threads):
     """Proven lower bound on the window MILP (summed units) and the solver's status text."""
     options = {"mip_rel_gap": rel_gap, "threads": threads, "output_flag": False}
     if time_limit is not None:
@@ -124,11 +124,18 @@ def _window_model(instance: Instance, t0: int, t1: int, reach, age_value, cell_v
     return build_model(instance, **kw)
 
 
-def _check_options(window, time_limit) -> None:
+def checked_multipliers(instance, window, time_limit, multipliers, iterations, target):
+    """Check a window bound's ``window`` and ``time_limit``; return the multipliers given, or
+    else the trajectory bound's (``iterations``, ``target``), as a (T, C) array."""
     if int(window) != window or window < 1:
         raise AoiOptError(f"window: got {window!r}; must be an integer >= 1")
     if time_limit is not None and not time_limit > 0:
         raise AoiOptError(f"time_limit: got {time_limit}; must be > 0 seconds")
+    if multipliers is None:
+        multipliers = trajectory_bound(instance, iterations=iterations, target=target).extra[
+            "multipliers"
+        ]
+    return np.asarray(multipliers, dtype=float)
 
 
 def window_bound(
@@ -171,12 +178,7 @@ def window_bound(
     """
     start = time.perf_counter()
     s = instance.scenario
-    _check_options(window, time_limit)
-    if multipliers is None:
-        multipliers = trajectory_bound(instance, iterations=iterations, target=target).extra[
-            "multipliers"
-        ]
-    mu = np.asarray(multipliers, dtype=float)
+    mu = checked_multipliers(instance, window, time_limit, multipliers, iterations, target)
     lag = trajectory_lagrangian(instance, mu)
     age_value, cell_value = lagrangian_potentials(instance, mu)
     reach = instance.grid.steps_from(instance.start_flat)
@@ -188,7 +190,7 @@ def window_bound(
         model = _window_model(instance, t0, t1, reach, age_value, cell_value)
         used = time.perf_counter() - start
         left = None if time_limit is None else (time_limit - used) / (m - i)
-        value, status = _window_value(model, left, rel_gap, threads)
+        value, status = window_value(model, left, rel_gap, threads)
         # The Lagrangian's share of the window is a proven bound on M_i too (docstring); a
         # solver stopped before its root LP may prove less.
         share = lag * s.horizon if i == 0 else 0.0
