@@ -17,7 +17,7 @@ from aoi_opt.io import atomic_write_bytes, write_json_atomic
 
 from .config import TrainConfig
 
-__all__ = ["METRIC_FIELDS", "TrainerMetrics"]
+__all__ = ["METRIC_FIELDS", "TrainerMetrics", "read_metrics"]
 
 #: Columns of ``metrics.csv``.
 METRIC_FIELDS = (
@@ -103,20 +103,18 @@ class TrainerMetrics:
 
     @staticmethod
     def _append_metrics(path: Path, row: dict) -> None:
+        # The header is METRIC_FIELDS: _prepare_folder rewrote any file found, older ones too.
         new = not path.exists()
-        fields = METRIC_FIELDS
-        if not new:  # a folder written by an older version keeps its own columns
-            with path.open(newline="") as fh:
-                fields = next(csv.reader(fh), None) or METRIC_FIELDS
         with path.open("a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore", restval="")
+            writer = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
             if new:
                 writer.writeheader()
             writer.writerow(row)
 
     def _truncate_metrics(self, path: Path) -> None:
         """Drop rows beyond the current episode count (left by a run that outlived its
-        checkpoint), rewriting the file atomically."""
+        checkpoint), rewriting the file atomically with the current columns (a column an
+        older version did not write stays empty in its rows)."""
         if not path.exists():
             return
         with path.open(newline="") as fh:
@@ -133,3 +131,9 @@ def _row_episodes(row: dict) -> int:
         return int(row["episodes"])
     except (KeyError, TypeError, ValueError):
         return -1  # a torn or foreign line: dropped
+
+
+def read_metrics(path: Path) -> list[dict]:
+    """The rows of a run's ``metrics.csv``, numbers as floats (empty cells stay "")."""
+    with Path(path).open(newline="") as fh:
+        return [{k: (float(v) if v else "") for k, v in r.items()} for r in csv.DictReader(fh)]

@@ -148,6 +148,7 @@ def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = N
     import torch
 
     from rl.config import DQNConfig, TrainConfig
+    from rl.train_metrics import read_metrics
 
     first = params_list[0]
     inst = build_instance(first["instance"])
@@ -165,7 +166,7 @@ def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = N
     out = []
     for index, (params, run) in enumerate(zip(params_list, result.runs, strict=True)):
         folder = trainer.runs[index].out_dir
-        rows = run.rows if folder is None else _metric_rows(folder / "metrics.csv")
+        rows = run.rows if folder is None else read_metrics(folder / "metrics.csv")
         out.append(
             {
                 **_about(inst),
@@ -195,15 +196,6 @@ def _job_trainer(inst, config, dqn, seeds: list[int], workspace):
     every = config.eval_every or max(1, config.episodes // 10)
     config = config.replace(out_dir=str(workspace), checkpoint_every=every)
     return Trainer(inst, config, dqn, seeds=seeds if several else None)
-
-
-def _metric_rows(path: Path) -> list[dict]:
-    """The rows of a run's ``metrics.csv``, numbers as numbers (empty cells stay "")."""
-    import csv
-
-    with path.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    return [{k: (float(v) if v not in ("", None) else "") for k, v in r.items()} for r in rows]
 
 
 def _curve(rows: list[dict]) -> dict:

@@ -190,11 +190,13 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     assert again.dqn.learning_starts == 14 and again.config.envs == 1
 
 
-def test_a_metrics_file_of_an_older_version_keeps_its_columns(inst, tmp_path):
+def test_a_metrics_file_of_an_older_version_is_rewritten_with_the_current_columns(inst, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     old = [f for f in METRIC_FIELDS if f != "cpu_s"]
-    (out / "metrics.csv").write_text(",".join(old) + "\n")
-    Trainer._append_metrics(out / "metrics.csv", dict.fromkeys(METRIC_FIELDS, 1))
+    (out / "metrics.csv").write_text(",".join(old) + "\n" + ",".join(["0"] * len(old)) + "\n")
+    tr = Trainer(inst, _cfg("pco-marl", out_dir=str(out)), DQN)
+    tr._prepare_folder(tr.runs[0])  # as train() does before its first row
     rows = list(csv.DictReader((out / "metrics.csv").open()))
-    assert list(rows[0]) == old and len(rows) == 1
+    assert list(rows[0]) == list(METRIC_FIELDS) and len(rows) == 1
+    assert rows[0]["cpu_s"] == "" and rows[0]["episodes"] == "0"
