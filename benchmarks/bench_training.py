@@ -1,6 +1,6 @@
 """Benchmark: training speed against the machine's own matrix-product limit, in one run.
 
-Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick]``.
+Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick] [--compile budget|on|off]``.
 
 It prints three tables, each from measurements of this run only:
 
@@ -45,11 +45,11 @@ from rl.config import DQNConfig, TrainConfig
 from rl.trainer import Trainer
 
 SCHEMES = ("co-marl", "pco-marl", "d-marl")
+# Every overload, the out= ones included (a product written into a given buffer is a product).
 _MATMULS = {
-    torch.ops.aten.bmm.default,
-    torch.ops.aten.baddbmm.default,
-    torch.ops.aten.addmm.default,
-    torch.ops.aten.mm.default,
+    getattr(getattr(torch.ops.aten, name), overload)
+    for name in ("bmm", "baddbmm", "addmm", "mm")
+    for overload in ("default", "out")
 }
 
 
@@ -65,13 +65,17 @@ class _MatmulRecorder(TorchDispatchMode):
         self.calls: list[tuple] = []
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
         if func in _MATMULS:
-            layout = tuple(
-                _Operand((tuple(a.shape), tuple(a.stride()))) if isinstance(a, torch.Tensor) else a
-                for a in args
+            self.calls.append(
+                (func, tuple(_spec(a) for a in args), {k: _spec(v) for k, v in kwargs.items()})
             )
-            self.calls.append((func, layout))
-        return func(*args, **(kwargs or {}))
+        return func(*args, **kwargs)
+
+
+def _spec(a):
+    """A tensor argument as its ``(shape, stride)``; anything else as it is."""
+    return _Operand((tuple(a.shape), tuple(a.stride()))) if isinstance(a, torch.Tensor) else a
 
 
 def _operand(shape, stride) -> torch.Tensor:
@@ -82,19 +86,23 @@ def matmul_limit_seconds(calls: list[tuple], repeats: int = 5) -> float:
     """Best time of replaying ``calls`` back to back on preallocated operands."""
     cache: dict[tuple, torch.Tensor] = {}
 
-    def operand(spec):
-        if spec not in cache:
-            cache[spec] = _operand(*spec)
-        return cache[spec]
+    def real(a, role: str = "in"):
+        """The preallocated tensor of a recorded operand (outputs apart from inputs, so that
+        no product writes into its own operand)."""
+        if not isinstance(a, _Operand):
+            return a
+        if (role, a) not in cache:
+            cache[role, a] = _operand(*a)
+        return cache[role, a]
 
     prepared = [
-        (func, [operand(a) if isinstance(a, _Operand) else a for a in layout])
-        for func, layout in calls
+        (func, [real(a) for a in args], {k: real(v, "out") for k, v in kwargs.items()})
+        for func, args, kwargs in calls
     ]
 
     def replay():
-        for func, args in prepared:
-            func(*args)
+        for func, args, kwargs in prepared:
+            func(*args, **kwargs)
 
     replay()  # warm-up
     best = float("inf")
@@ -153,11 +161,14 @@ def measure(make: Callable[[], Trainer], budget_s: float) -> dict:
     }
 
 
-def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None) -> Trainer:
-    return Trainer(instance, TrainConfig(scheme=scheme, episodes=100_000), dqn, seeds=seeds)
+def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None, compile=None) -> Trainer:
+    """A trainer of the paper's budget (100 000 episodes: its budget-following settings);
+    ``compile`` None leaves the compiled step to the budget (on at this size)."""
+    config = TrainConfig(scheme=scheme, episodes=100_000, compile=compile)
+    return Trainer(instance, config, dqn, seeds=seeds)
 
 
-def table_limit(budget_s: float, uavs: tuple[int, ...]) -> None:
+def table_limit(budget_s: float, uavs: tuple[int, ...], compile=None) -> None:
     settings = {
         "defaults": DQNConfig(),
         "1/16 + Double": DQNConfig(updates_per_frame=1 / 16, double=True),
@@ -170,7 +181,10 @@ def table_limit(budget_s: float, uavs: tuple[int, ...]) -> None:
         instance = make_instance(Scenario.preset("paper", uavs=u), seed=0)
         for scheme in SCHEMES:
             for name, dqn in settings.items():
-                m = measure(lambda i=instance, s=scheme, d=dqn: paper_trainer(i, s, d), budget_s)
+                m = measure(
+                    lambda i=instance, s=scheme, d=dqn: paper_trainer(i, s, d, compile=compile),
+                    budget_s,
+                )
                 minutes = 100_000 * instance.scenario.horizon / m["frames_per_s"] / 60
                 print(
                     f"{scheme:<9} {u:>3} {name:<14} {m['frames_per_s']:>9,.0f} {m['gflops']:>8.1f} "
@@ -195,7 +209,7 @@ def authors_setting():
     return make_instance(scenario, seed=0)
 
 
-def table_same_work(budget_s: float, reference_frames: int) -> None:
+def table_same_work(budget_s: float, reference_frames: int, compile=None) -> None:
     from reference_trainer import ReferenceTrainer
 
     instance = authors_setting()
@@ -213,7 +227,8 @@ def table_same_work(budget_s: float, reference_frames: int) -> None:
         f"C = {s.n_clusters}, U = {s.uavs}, T = {s.horizon}, A_max = {s.a_max}; PCo-MARL, 256-256, "
         "batch 32, one gradient step per UAV network per frame, soft targets 1e-3"
     )
-    trainer = Trainer(instance, TrainConfig(scheme="pco-marl", episodes=100_000), dqn)
+    config = TrainConfig(scheme="pco-marl", episodes=100_000, compile=compile)
+    trainer = Trainer(instance, config, dqn)
     _warm(trainer)
     fast = training_rate(trainer, budget_s)
     ref = ReferenceTrainer(instance, "pco-marl", dqn, seed=0, total_frames=100_000 * s.horizon)
@@ -225,7 +240,7 @@ def table_same_work(budget_s: float, reference_frames: int) -> None:
     print(f"{fast:>22,.0f} {slow:>19,.0f} {fast / slow:>16.1f}", flush=True)
 
 
-def table_seeds(budget_s: float, seeds: tuple[int, ...]) -> None:
+def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=None) -> None:
     instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
     dqn = DQNConfig()
     print(
@@ -238,11 +253,13 @@ def table_seeds(budget_s: float, seeds: tuple[int, ...]) -> None:
     for scheme in ("co-marl", "pco-marl"):
         times = []
         for seed in seeds:  # each seed alone: the same budget of frames/s
-            trainer = paper_trainer(instance, scheme, dqn, seeds=(seed,))
+            trainer = paper_trainer(instance, scheme, dqn, seeds=(seed,), compile=compile)
             _warm(trainer)
             times.append(1.0 / training_rate(trainer, budget_s))
         sequential = len(seeds) / sum(times)
-        m = measure(lambda s=scheme: paper_trainer(instance, s, dqn, seeds=seeds), budget_s)
+        m = measure(
+            lambda s=scheme: paper_trainer(instance, s, dqn, seeds=seeds, compile=compile), budget_s
+        )
         print(
             f"{scheme:<9} {sequential:>20,.0f} {m['frames_per_s']:>17,.0f} "
             f"{m['frames_per_s'] / sequential:>6.2f} {m['percent']:>18.0f}%",
@@ -258,16 +275,26 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--tables", default="abc", help="which tables to print, e.g. 'a' or 'bc' (default: abc)"
     )
+    parser.add_argument(
+        "--compile",
+        choices=("budget", "on", "off"),
+        default="budget",
+        help="the compiled gradient step: as the budget sets it (on at the paper's), on, off",
+    )
     args = parser.parse_args(argv)
+    compile = {"budget": None, "on": True, "off": False}[args.compile]
     torch.set_num_threads(args.threads)
     budget = args.seconds if args.seconds is not None else (2.0 if args.quick else 10.0)
-    print(f"torch {torch.__version__}, {args.threads} thread(s), timing spells of {budget:g} s")
+    print(
+        f"torch {torch.__version__}, {args.threads} thread(s), timing spells of {budget:g} s, "
+        f"compiled step: {args.compile}"
+    )
     if "a" in args.tables:
-        table_limit(budget, (3, 10))
+        table_limit(budget, (3, 10), compile)
     if "b" in args.tables:
-        table_same_work(budget, 200 if args.quick else 1000)
+        table_same_work(budget, 200 if args.quick else 1000, compile)
     if "c" in args.tables:
-        table_seeds(budget, (0, 1, 2))
+        table_seeds(budget, (0, 1, 2), compile)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from aoi_opt.cli import (
 )
 from aoi_opt.errors import AoiOptError
 
-from .config import SCHEMES, DQNConfig, TrainConfig
+from .config import COMPILE_MIN_STEPS, SCHEMES, DQNConfig, TrainConfig
 
 __all__ = [
     "add_train_parser",
@@ -134,6 +134,12 @@ def _add_device_arguments(g, docs: dict, d) -> None:
         default=d.max_joint_actions,
         metavar="N",
         help=docs["max_joint_actions"],
+    )
+    g.add_argument(
+        "--compile",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"{docs['compile']}: from {COMPILE_MIN_STEPS} gradient steps",
     )
     g.add_argument(
         "--progress",
@@ -293,6 +299,8 @@ def _resumed_trainer(args: argparse.Namespace):
     if not Path(args.out).is_dir():
         raise AoiOptError(f"--out {args.out}: no such run folder to resume")
     overrides = {"threads": args.threads, "device": args.device}
+    if args.compile is not None:
+        overrides["compile"] = args.compile
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
     trainer = Trainer.resume(Path(args.out), **overrides)
@@ -333,6 +341,7 @@ def _new_trainer(args: argparse.Namespace):
         threads=args.threads,
         device=args.device,
         max_joint_actions=args.max_joint_actions,
+        compile=args.compile,
     )
     return Trainer(instance, config, dqn, seeds=seeds if len(seeds) > 1 else None)
 

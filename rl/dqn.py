@@ -28,11 +28,12 @@ import torch
 import torch.nn.functional as F
 
 from aoi_opt import actions as codec
-from aoi_opt.geometry import N_MOVES
 
 from .config import DQNConfig
+from .masks import legal_action_mask, mask_illegal
 from .networks import StackedMLP
 from .replay import Batch
+from .td_step import TDStep
 
 __all__ = [
     "DQNLearner",
@@ -44,40 +45,6 @@ __all__ = [
     "exploration",
     "random_legal_actions",
 ]
-
-
-def legal_action_mask(legal: torch.Tensor, n_clusters: int) -> torch.Tensor:
-    """Legal joint actions ``(..., (5C)^K)`` from the legal moves ``(..., K, 5)`` of K UAVs."""
-    per_uav = codec.action_mask(legal, n_clusters)  # (..., K, 5C): action a -> move a // C
-    k = per_uav.shape[-2]
-    mask = per_uav[..., 0, :]
-    for i in range(1, k):
-        mask = (mask[..., :, None] & per_uav[..., i, None, :]).flatten(-2)
-    return mask
-
-
-def mask_illegal(q: torch.Tensor, legal: torch.Tensor, n_clusters: int) -> torch.Tensor:
-    """``q`` ``(..., (5C)^K)`` with every illegal action set to -inf (a new tensor).
-
-    K = 1: one masked fill. K > 1: the per-UAV penalties (0 or -inf) are added by
-    broadcasting over the K action axes, never building the joint mask.
-    """
-    k = legal.shape[-2]
-    if k == 1:  # action a = move * C + cluster: the move mask broadcasts over the C clusters
-        lead = q.shape[:-1]
-        illegal = ~legal[..., 0, :, None]  # (..., 5, 1)
-        return q.view(*lead, N_MOVES, n_clusters).masked_fill(illegal, -torch.inf).view(q.shape)
-    per_uav = codec.action_mask(legal, n_clusters)  # (..., K, 5C)
-    a = codec.n_actions(n_clusters)
-    penalty = torch.zeros(per_uav.shape, dtype=q.dtype, device=q.device)
-    penalty.masked_fill_(~per_uav, -torch.inf)
-    out = q.reshape(*q.shape[:-1], *([a] * k)).clone()
-    lead = q.dim() - 1
-    for i in range(k):
-        shape = [1] * k
-        shape[i] = a
-        out += penalty[..., i, :].reshape(*penalty.shape[:lead], *shape)
-    return out.reshape(q.shape)
 
 
 def random_legal_actions(
@@ -231,6 +198,8 @@ class DQNLearner(QNetworks):
     device : str or torch.device
         Where networks, optimiser state and updates live. Initial weights are always drawn on
         the CPU, so a seed starts from the same networks on every device.
+    compile : bool
+        Compile the gradient step (:mod:`rl.td_step`).
     """
 
     def __init__(
@@ -242,8 +211,11 @@ class DQNLearner(QNetworks):
         cfg: DQNConfig,
         generator,
         device: str | torch.device = "cpu",
+        compile: bool = False,
     ):
         self.cfg = cfg
+        self.compile = bool(compile)
+        self._step: TDStep | None = None
         self.groups = groups
         self.n_clusters = n_clusters
         self.controlled = controlled
@@ -283,51 +255,23 @@ class DQNLearner(QNetworks):
 
         ``encode`` turns raw observations ``(G, N, R)`` into network inputs ``(G, N, in)``;
         ``reward_offset`` (G,) is subtracted from every reward of network g (reward centering).
-        The gradient of the loss is formed by hand (:meth:`StackedMLP.backward_into_grads`):
-        for ``l(q) = mean_n (q - y)^2`` it is ``2 (q - y) / N`` at the action taken and 0
-        elsewhere, for Huber ``clamp(q - y, -delta, delta) / N``. Returns the mean loss and
-        mean Q(s, a) over groups as floats, or None with ``stats=False`` (saves their cost).
+        The arithmetic is :class:`TDStep` (compiled where ``compile`` is set), then one Adam
+        step and the target update. Returns the step's :class:`StepStats`.
         """
         cfg = self.cfg
-        n = batch.size
-        both = encode(batch.observations)  # (G, 2N, in): states, then next states
-        next_x = both[:, n:]
-        q_next = self.target(next_x)
-        if cfg.double:  # one online pass over states and next states
-            acts = self.online.forward_saving(both)
-            q_pick = mask_illegal(acts[-1][:, n:], batch.next_legal, self.n_clusters)
-            v_next = q_next.gather(-1, q_pick.argmax(-1, keepdim=True)).squeeze(-1)
-            acts = [a[:, :n] for a in acts]
-        else:
-            v_next = mask_illegal(q_next, batch.next_legal, self.n_clusters).amax(-1)
-            acts = self.online.forward_saving(both[:, :n])
-        y = self._targets(batch, v_next, reward_offset)
-        index = batch.action.unsqueeze(-1)
-        q = acts[-1].gather(-1, index).squeeze(-1)
-        diff = q - y
-        if cfg.loss == "mse":
-            d_q = diff * (2.0 / n)
-        else:
-            d_q = diff.clamp(-cfg.huber_delta, cfg.huber_delta) / n
-        d_out = torch.zeros_like(acts[-1]).scatter_(-1, index, d_q.unsqueeze(-1))
-        self.online.backward_into_grads(acts, d_out)
+        grads, q, y, diff = self._td_step(encode)(self.online, self.target, batch, reward_offset)
+        for p, g in zip(self.online.parameters(), grads, strict=True):
+            p.grad = g
         self._adam_step()
         self.updates += 1
         self._update_target()
         return StepStats(q, y, diff, self.seeds, cfg.loss, cfg.huber_delta)
 
-    def _targets(self, batch: Batch, v_next: torch.Tensor, offset: torch.Tensor | None):
-        """TD targets ``(G, N)``: ``r - c + gamma (1 - done) v_next``; for a k-frame return the
-        centring offset c is taken once per frame, ``c (1 - gamma^k) / (1 - gamma)``, and the
-        bootstrap discount is ``gamma^k``."""
-        gamma = self.cfg.gamma
-        if batch.discount is None:
-            reward = batch.reward if offset is None else batch.reward - offset[:, None]
-            return reward + gamma * (~batch.done) * v_next
-        reward = batch.reward
-        if offset is not None:
-            reward = reward - offset[:, None] * ((1.0 - batch.discount) / (1.0 - gamma))
-        return reward + batch.discount * (~batch.done) * v_next
+    def _td_step(self, encode: Callable[[torch.Tensor], torch.Tensor]) -> TDStep:
+        """The step's arithmetic for this ``encode`` (built, and compiled, once)."""
+        if self._step is None or self._step.encode is not encode:
+            self._step = TDStep(self.cfg, self.n_clusters, encode, self.compile)
+        return self._step
 
     def _adam_step(self) -> None:
         """``optimizer.step()``; with fused Adam, its kernel called directly once the state

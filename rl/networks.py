@@ -17,7 +17,50 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-__all__ = ["StackedMLP"]
+__all__ = ["StackedMLP", "forward_saving", "mlp_gradients"]
+
+
+def forward_saving(
+    weights: Sequence[torch.Tensor], biases: Sequence[torch.Tensor], x: torch.Tensor
+) -> list[torch.Tensor]:
+    """Every layer's activation of the stack ``weights`` ``(G, in_l, out_l)``, ``biases``
+    ``(G, 1, out_l)`` for inputs ``x`` ``(G, N, in)``, for :func:`mlp_gradients`.
+
+    Returns ``[x, h_1, ..., h_L]``: ``h_l`` ``(G, N, out_l)`` is layer l's output after its
+    ReLU (the last has none). A pure function of tensors, so it can be compiled.
+    """
+    acts = [x]
+    last = len(weights) - 1
+    for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+        x = torch.baddbmm(b, x, w)
+        if i < last:
+            x = torch.relu_(x)  # x is this call's own new tensor
+        acts.append(x)
+    return acts
+
+
+def mlp_gradients(
+    weights: Sequence[torch.Tensor], acts: Sequence[torch.Tensor], d_out: torch.Tensor
+) -> list[torch.Tensor]:
+    """Gradients of a loss with respect to the weights and biases, by hand.
+
+    ``acts`` comes from :func:`forward_saving`; ``d_out`` ``(G, N, out)`` is the loss's
+    gradient with respect to the outputs. Returns ``[dW_1, db_1, ..., dW_L, db_L]``, the
+    order and shapes of :class:`StackedMLP`'s parameters. The arithmetic is the one autograd runs for the forward
+    pass (tested): for ``h_l = relu(h_{l-1} W_l + b_l)``, ``dW_l = h_{l-1}^T d_l``,
+    ``db_l = sum_n d_l``, ``d_{l-1} = (d_l W_l^T) [h_{l-1} > 0]``; the input's own gradient is
+    never formed. Writing the few matrix products directly avoids autograd's graph and engine,
+    most of a small network's step on a CPU.
+    """
+    grads: list[torch.Tensor] = [d_out] * (2 * len(weights))
+    d = d_out
+    for i in range(len(weights) - 1, -1, -1):
+        grads[2 * i] = torch.bmm(acts[i].transpose(1, 2), d)
+        grads[2 * i + 1] = d.sum(dim=1, keepdim=True)
+        if i > 0:
+            d = torch.bmm(d, weights[i].transpose(1, 2))
+            d = torch.ops.aten.threshold_backward(d, acts[i], 0)
+    return grads
 
 
 class StackedMLP(nn.Module):
@@ -124,41 +167,17 @@ class StackedMLP(nn.Module):
 
     @torch.no_grad()
     def forward_saving(self, x: torch.Tensor) -> list[torch.Tensor]:
-        """Every layer's activation for inputs ``x`` ``(G, N, in_dim)``, for :meth:`backward_into_grads`.
-
-        Returns ``[x, h_1, ..., h_L]``: ``h_l`` ``(G, N, widths[l])`` is layer l's output after
-        its ReLU (the last, ``(G, N, out_dim)``, has none). No autograd graph is built.
-        """
-        acts = [x]
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu_(x)
-            acts.append(x)
-        return acts
+        """Every layer's activation for inputs ``x`` ``(G, N, in_dim)`` (:func:`forward_saving`);
+        no autograd graph is built."""
+        return forward_saving(self.weights, self.biases, x)
 
     @torch.no_grad()
     def backward_into_grads(self, acts: list[torch.Tensor], d_out: torch.Tensor) -> None:
-        """Set every parameter's ``.grad`` to the gradient of a loss, by hand.
-
-        ``acts`` comes from :meth:`forward_saving`; ``d_out`` ``(G, N, out_dim)`` is the loss's
-        gradient with respect to the outputs. The arithmetic is the one autograd runs for
-        :meth:`forward` (tested): for ``h_l = relu(h_{l-1} W_l + b_l)``,
-        ``dW_l = h_{l-1}^T d_l``, ``db_l = sum_n d_l``, ``d_{l-1} = (d_l W_l^T) [h_{l-1} > 0]``;
-        the input's own gradient is never formed. Writing the few matrix products directly
-        avoids autograd's graph and engine, most of a small network's step on a CPU.
-        """
-        d = d_out
-        for i in range(len(self.weights) - 1, -1, -1):
-            w, b = self.weights[i], self.biases[i]
-            # Into the same gradient buffers every step: no allocation, memory still warm.
-            if w.grad is None or b.grad is None:
-                w.grad, b.grad = torch.empty_like(w), torch.empty_like(b)
-            torch.bmm(acts[i].transpose(1, 2), d, out=w.grad)
-            torch.sum(d, dim=1, keepdim=True, out=b.grad)
-            if i > 0:
-                d = torch.ops.aten.threshold_backward(torch.bmm(d, w.transpose(1, 2)), acts[i], 0)
+        """Set every parameter's ``.grad`` to the gradient of a loss whose gradient at the
+        outputs is ``d_out`` ``(G, N, out_dim)`` (:func:`mlp_gradients`; ``acts`` from
+        :meth:`forward_saving`)."""
+        for p, g in zip(self.parameters(), mlp_gradients(self.weights, acts, d_out), strict=True):
+            p.grad = g
 
     def macs_per_sample(self) -> int:
         """Multiply-adds of one network for one input vector: ``sum_l in_l out_l``."""

@@ -214,6 +214,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             self.dqn,
             [r.init_generator for r in self.runs],
             device=self.device,
+            compile=bool(config.compile),
         )
         self.replay = Replay(
             self.dqn.replay_size,

@@ -10,9 +10,9 @@ import torch
 
 from aoi_opt import Scenario, make_instance
 from rl.config import DQNConfig, TrainConfig
-from rl.dqn import DQNLearner
 from rl.nstep import NStepWindow
 from rl.replay import Batch, Replay
+from rl.td_step import TDStep
 from rl.trainer import Trainer
 
 
@@ -77,15 +77,19 @@ def test_a_one_step_discount_gives_the_one_step_target():
     )
     offset = torch.tensor([0.5, -0.25])
     cfg = DQNConfig(hidden=(8,), gamma=0.9)
-    learner = DQNLearner(g, in_dim, c, 1, cfg, torch.Generator().manual_seed(0))
+    step = TDStep(cfg, c, encode=lambda raw: raw)
     v = torch.randn(g, n, generator=gen)
-    one = learner._targets(batch, v, offset)
+
+    def targets(b: Batch) -> torch.Tensor:
+        return step.targets(b.reward, b.done, b.discount, v, offset)
+
+    one = targets(batch)
     disc = dataclasses.replace(batch, discount=torch.full((g, n), 0.9))
-    assert torch.allclose(learner._targets(disc, v, offset), one, atol=1e-6)
+    assert torch.allclose(targets(disc), one, atol=1e-6)
     # A 2-frame return: the offset is taken per frame, the bootstrap discounted twice.
     two = dataclasses.replace(batch, discount=torch.full((g, n), 0.81))
     expected = batch.reward - offset[:, None] * 1.9 + 0.81 * (~batch.done) * v
-    assert torch.allclose(learner._targets(two, v, offset), expected, atol=1e-6)
+    assert torch.allclose(targets(two), expected, atol=1e-6)
 
 
 def test_a_discounted_replay_keeps_each_slot_s_discount_and_refuses_a_mix():
