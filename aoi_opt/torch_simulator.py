@@ -6,7 +6,7 @@ layout (:class:`TorchSwarmState`: cells (B, U), ages (B, C), frame (B,), int64),
 :class:`TorchStepResult` fields, the same frame of SPEC (illegal moves taken as hover and
 reported, every (UAV, cluster) service paying its own power, ages capped at A_max). Every
 table is made once per instance, as device tensors, in ``__init__``; one :meth:`step` is a
-dozen tensor operations over the whole batch, with no Python loop over episodes or UAVs.
+couple of dozen tensor operations over the whole batch, with no Python loop over episodes or UAVs.
 
 Equality with numpy (``tests/test_torch_simulator.py``):
 

@@ -196,3 +196,18 @@ def test_bad_set_up_names_the_field(tiny_instance, tiny_sim):
     meta = TorchSwarmState(*(torch.zeros((1, 1), dtype=torch.int64, device="meta"),) * 3)
     with pytest.raises(ValueError, match="state is on meta"):
         tiny_sim.legal_moves(meta)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_unchecked_step_never_syncs_with_the_host(small_instance):
+    tsim = TorchSwarmSimulator(small_instance, "cuda")
+    state = tsim.reset(8)
+    moves = torch.full((8, 2), 4, device=tsim.device)
+    clusters = torch.zeros((8, 2), dtype=torch.int64, device=tsim.device)
+    torch.cuda.set_sync_debug_mode("error")
+    try:
+        for _ in range(3):
+            state = tsim.step(state, moves, clusters, check=False).state
+    finally:
+        torch.cuda.set_sync_debug_mode("default")
+    assert state.frame.tolist() == [3] * 8
