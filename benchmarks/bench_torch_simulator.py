@@ -5,15 +5,17 @@ Run: ``python benchmarks/bench_torch_simulator.py`` (``--quick`` for a smoke run
 Prints frames/s (episode-frames: B episodes advanced one frame count B) of
 ``SwarmSimulator`` and of ``TorchSwarmSimulator`` in float64 and float32, at B = 64 and
 B = 1024 episodes, U = 10, D = 300, C = 12, on the CPU and on CUDA where torch has it.
-Then the largest relative difference of the float results from numpy's, over one episode, beside
-the stated bound ``sim.rtol``. Actions are drawn before timing (on the simulator's device) and replayed, so only the frame
-is measured; the torch step runs with ``check=False``, as a trainer on a GPU would call it
-(no host sync), and CUDA timings end with a synchronisation.
+Then the largest relative difference of the float results from numpy's, over one episode,
+beside the stated bound ``sim.rtol``. Actions are drawn before timing (on the simulator's
+device) and replayed, so only the frame is measured; the torch step runs with
+``check=False``, as a trainer on a GPU would call it (no host sync), and CUDA timings end with
+a synchronisation.
 
-On the CPU the numpy simulator is expected to be as fast or faster: a frame is a couple of dozen small
-array operations either way, and torch adds a few microseconds of dispatch to each. The point
-of the torch simulator is the GPU, where it keeps the frames on the device beside the
-networks, so that a trainer need not copy states and actions between host and device.
+On the CPU the numpy simulator is expected to be as fast or faster: a frame is a couple of
+dozen small array operations either way, and torch adds a few microseconds of dispatch to
+each. The point of the torch simulator is the GPU, where it keeps the frames on the device
+beside the networks, so that a trainer need not copy states and actions between host and
+device.
 """
 
 from __future__ import annotations
