@@ -1,12 +1,11 @@
 """Neighbourhood search and the window decomposition bound: the search never worsens a plan
-and its windows cost exactly what they change; the bound is below the exact optimum and at
-least the Lagrangian it is priced by."""
+and its windows cost exactly what they change; the bound closes most of the LP gap (below the
+exact optimum and at least its Lagrangian: ``test_stationary_bound.py``, beside its twin)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_bounds import exact_optimum, random_tiny_scenarios
 
 from aoi_opt import Scenario, make_instance
 from aoi_opt.errors import AoiOptError
@@ -70,17 +69,6 @@ def test_lns_bad_input(small):
         improve_plan(inst, plan, window=4, stride=5)
     with pytest.raises(AoiOptError, match="time_limit"):
         improve_plan(inst, plan, time_limit=0)
-
-
-@pytest.mark.parametrize("index", range(10))
-def test_window_bound_below_exact_optimum_on_random_tiny_instances(index):
-    scenario = random_tiny_scenarios(10, seed=5)[index]
-    inst = make_instance(scenario, seed=index)
-    opt = exact_optimum(inst)
-    for window in (1, 2):
-        res = window_bound(inst, window=window, iterations=200)
-        assert res.bound <= opt + 1e-7 * max(1.0, opt), (scenario, window, res.bound, opt)
-        assert res.bound >= res.extra["lagrangian"] - 1e-7 * max(1.0, opt)
 
 
 def test_window_bound_closes_most_of_the_lp_gap_on_small(small):

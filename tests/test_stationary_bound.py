@@ -1,6 +1,6 @@
-"""The stationary-price window bound: below the exact optimum on random tiny instances (with
-middle windows, random starts, initial ages and caps), and on ``small`` between the LP and
-the MILP's optimum."""
+"""The window bounds below the exact optimum on random tiny instances (the plain one also at
+least the Lagrangian it is priced by); the stationary-price bound with middle windows, random
+starts, initial ages and caps, and on ``small`` between the LP and the MILP's optimum."""
 
 from __future__ import annotations
 
@@ -13,17 +13,28 @@ from aoi_opt.errors import AoiOptError
 from aoi_opt.lagrangian import lagrangian_potentials, trajectory_bound
 from aoi_opt.milp import solve_lp_relaxation, solve_milp
 from aoi_opt.stationary_bound import stationary_window_bound, union_start_states
-from aoi_opt.window_bound import start_states
+from aoi_opt.window_bound import start_states, window_bound
+
+WINDOW_BOUNDS = [
+    # (bound, seed of its random tiny scenarios, whether it is at least its Lagrangian)
+    pytest.param(window_bound, 5, True, id="window"),
+    pytest.param(stationary_window_bound, 7, False, id="stationary"),
+]
 
 
 @pytest.mark.parametrize("index", range(10))
-def test_stationary_bound_below_exact_optimum_on_random_tiny_instances(index):
-    scenario = random_tiny_scenarios(10, seed=7)[index]
+@pytest.mark.parametrize(("bound", "seed", "above_lagrangian"), WINDOW_BOUNDS)
+def test_window_bounds_below_exact_optimum_on_random_tiny_instances(
+    bound, seed, above_lagrangian, index
+):
+    scenario = random_tiny_scenarios(10, seed=seed)[index]
     inst = make_instance(scenario, seed=index)
     opt = exact_optimum(inst)
     for window in (1, 2):
-        res = stationary_window_bound(inst, window=window, iterations=200)
+        res = bound(inst, window=window, iterations=200)
         assert res.bound <= opt + 1e-7 * max(1.0, opt), (scenario, window, res.bound, opt)
+        if above_lagrangian:
+            assert res.bound >= res.extra["lagrangian"] - 1e-7 * max(1.0, opt)
 
 
 def test_union_start_set_contains_each_frames_set():
