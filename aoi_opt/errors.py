@@ -6,25 +6,38 @@ one line and exit with status 2.
 
 from __future__ import annotations
 
-__all__ = ["AoiOptError", "ScenarioError", "InstanceFileError", "IllegalPlanError"]
+__all__ = ["AoiOptError", "FieldError", "ScenarioError", "InstanceFileError", "IllegalPlanError"]
 
 
 class AoiOptError(ValueError):
     """Base class of every input error raised by aoi-opt."""
 
 
-class ScenarioError(AoiOptError):
-    """A scenario field is unknown or out of its allowed range.
+class FieldError(AoiOptError):
+    """A value is of the wrong type or out of its allowed range.
+
+    The message reads ``field: message``; a subclass for one kind of field sets ``kind`` and
+    reads ``kind 'field': message``.
 
     Attributes
     ----------
     field : str
-        Name of the scenario field at fault.
+        Name of the field, option or setting at fault.
     """
+
+    kind = ""
 
     def __init__(self, field: str, message: str):
         self.field = field
-        super().__init__(f"scenario field '{field}': {message}")
+        super().__init__(
+            f"{self.kind} '{field}': {message}" if self.kind else f"{field}: {message}"
+        )
+
+
+class ScenarioError(FieldError):
+    """A scenario field is unknown or out of its allowed range."""
+
+    kind = "scenario field"
 
 
 class InstanceFileError(AoiOptError):

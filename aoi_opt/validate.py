@@ -15,7 +15,7 @@ Examples
 >>> as_int(float("inf"), "horizon", lo=1)
 Traceback (most recent call last):
     ...
-aoi_opt.validate.FieldError: horizon: got inf; must be an integer >= 1
+aoi_opt.errors.FieldError: horizon: got inf; must be an integer >= 1
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from collections.abc import Callable
 from numbers import Integral, Real
 from typing import Any
 
-from .errors import AoiOptError
+from .errors import FieldError
 
 __all__ = [
     "FieldError",
@@ -36,20 +36,6 @@ __all__ = [
     "as_choice",
     "allowed_range",
 ]
-
-
-class FieldError(AoiOptError):
-    """A value is of the wrong type or out of its allowed range.
-
-    Attributes
-    ----------
-    field : str
-        Name of the field, option or setting at fault.
-    """
-
-    def __init__(self, field: str, message: str):
-        self.field = field
-        super().__init__(f"{field}: {message}")
 
 
 ErrorClass = Callable[[str, str], Exception]

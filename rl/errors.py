@@ -2,23 +2,15 @@
 
 from __future__ import annotations
 
-from aoi_opt.errors import AoiOptError
+from aoi_opt.errors import AoiOptError, FieldError
 
 __all__ = ["RLConfigError", "ActionSpaceTooLarge", "CheckpointError"]
 
 
-class RLConfigError(AoiOptError):
-    """A learner or training setting is unknown or out of its allowed range.
+class RLConfigError(FieldError):
+    """A learner or training setting is unknown or out of its allowed range."""
 
-    Attributes
-    ----------
-    field : str
-        Name of the setting at fault.
-    """
-
-    def __init__(self, field: str, message: str):
-        self.field = field
-        super().__init__(f"setting '{field}': {message}")
+    kind = "setting"
 
 
 class ActionSpaceTooLarge(RLConfigError):

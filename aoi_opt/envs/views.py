@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .. import actions as codec
-from ..errors import AoiOptError
+from ..errors import FieldError
 from ..geometry import N_MOVES
 from ..instance import Instance
 from ..simulator import StepResult, SwarmSimulator, SwarmState
@@ -43,18 +43,10 @@ __all__ = [
 ]
 
 
-class EnvArgumentError(AoiOptError):
-    """An environment argument (not a scenario field) or an action is out of range.
+class EnvArgumentError(FieldError):
+    """An environment argument (not a scenario field) or an action is out of range."""
 
-    Attributes
-    ----------
-    field : str
-        Name of the argument at fault.
-    """
-
-    def __init__(self, field: str, message: str):
-        self.field = field
-        super().__init__(f"environment argument '{field}': {message}")
+    kind = "environment argument"
 
 
 # ---------------------------------------------------------------------- ages
