@@ -93,7 +93,6 @@ Examples
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -104,10 +103,8 @@ from pettingzoo import ParallelEnv
 
 from .. import actions as codec
 from ..geometry import N_MOVES
-from ..instance import Instance
-from ..scenario import Scenario
 from ..simulator import SwarmState
-from .swarm_env import RENDER_MODES, render_ansi, setup_core
+from .swarm_env import RENDER_MODES, SwarmCore
 from .views import (
     EnvArgumentError,
     agent_infos,
@@ -167,7 +164,7 @@ def decode_action(a, n_clusters: int):
     return move, cluster
 
 
-class UAVSwarmParallelEnv(ParallelEnv):
+class UAVSwarmParallelEnv(SwarmCore, ParallelEnv):
     """One agent per UAV (see the module docstring, the environment card).
 
     Parameters
@@ -187,18 +184,8 @@ class UAVSwarmParallelEnv(ParallelEnv):
 
     metadata = {"name": "uav_swarm_v1", "render_modes": list(RENDER_MODES), "render_fps": 4}
 
-    def __init__(
-        self,
-        scenario: str | Path | Scenario = "paper",
-        instance: Instance | None = None,
-        instance_seed: int = 0,
-        aoi_resolution: str = "cluster",
-        render_mode: str | None = None,
-        **overrides: Any,
-    ):
-        s = setup_core(
-            self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides
-        )
+    def _build(self) -> None:
+        s = self.instance.scenario
         self.n_actions = codec.n_actions(self.n_clusters)
 
         self.possible_agents = [f"uav_{u}" for u in range(self.n_uavs)]
@@ -273,13 +260,8 @@ class UAVSwarmParallelEnv(ParallelEnv):
         ages = aoi_view(self.instance, self.sim_state.ages[0], self.aoi_resolution)
         return np.concatenate([cells.astype(np.float32), ages])
 
-    def render(self) -> str | None:
-        """The ``"ansi"`` text picture of the current state (None if ``render_mode`` is None)."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='ansi'")
-            return None
-        st = self.sim_state if self.sim_state is not None else self.sim.reset(1)
-        return render_ansi(self.instance, st.cells[0], st.ages[0], int(st.frame[0]))
+    def _current(self) -> SwarmState | None:
+        return self.sim_state
 
     def close(self) -> None:
         pass

@@ -272,8 +272,44 @@ def render_ansi(instance: Instance, cells: np.ndarray, ages: np.ndarray, frame: 
     return "\n".join(lines) + "\n"
 
 
+class SwarmCore:
+    """The constructor and ``render`` of the two one-instance environments.
+
+    Takes the arguments of :class:`UAVSwarmEnv` (set by :func:`setup_core`), then calls the
+    subclass's ``_build()`` for its spaces; ``render`` draws the state ``_current()`` returns
+    (batch 1; None before the first reset).
+    """
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario = "paper",
+        instance: Instance | None = None,
+        instance_seed: int = 0,
+        aoi_resolution: str = "cluster",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        setup_core(self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides)
+        self._build()
+
+    def _build(self) -> None:
+        raise NotImplementedError
+
+    def _current(self) -> SwarmState | None:
+        raise NotImplementedError
+
+    def render(self) -> str | None:
+        """The ``"ansi"`` text picture of the current state (None if ``render_mode`` is None)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called with render_mode=None; pass render_mode='ansi'")
+            return None
+        state = self._current()
+        state = state if state is not None else self.sim.reset(1)
+        return render_ansi(self.instance, state.cells[0], state.ages[0], int(state.frame[0]))
+
+
 # ---------------------------------------------------------------------- the environment
-class UAVSwarmEnv(gym.Env):
+class UAVSwarmEnv(SwarmCore, gym.Env):
     """Centralised UAV-swarm environment (see the module docstring, the environment card).
 
     Parameters
@@ -296,16 +332,7 @@ class UAVSwarmEnv(gym.Env):
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 4}
 
-    def __init__(
-        self,
-        scenario: str | Path | Scenario = "paper",
-        instance: Instance | None = None,
-        instance_seed: int = 0,
-        aoi_resolution: str = "cluster",
-        render_mode: str | None = None,
-        **overrides: Any,
-    ):
-        setup_core(self, scenario, instance, instance_seed, aoi_resolution, render_mode, overrides)
+    def _build(self) -> None:
         self.action_space = joint_action_space(self.instance)
         self.observation_space = joint_observation_space(self.instance, self.aoi_resolution)
         self.state: SwarmState | None = None
@@ -337,13 +364,8 @@ class UAVSwarmEnv(gym.Env):
         self._done = truncated
         return self._observation(), -float(out.cost[0]), False, truncated, joint_info(out)
 
-    def render(self) -> str | None:
-        """The ``"ansi"`` text picture of the current state (None if ``render_mode`` is None)."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called with render_mode=None; pass render_mode='ansi'")
-            return None
-        state = self.state if self.state is not None else self.sim.reset(1)
-        return render_ansi(self.instance, state.cells[0], state.ages[0], int(state.frame[0]))
+    def _current(self) -> SwarmState | None:
+        return self.state
 
     # ------------------------------------------------------------------ helpers
     def action_masks(self) -> np.ndarray:
