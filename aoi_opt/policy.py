@@ -91,7 +91,17 @@ class BasePolicy:
 
 
 class Planner(BasePolicy):
-    """A deterministic policy, hence an open-loop plan in disguise: adds :meth:`plan`."""
+    """A deterministic policy, hence an open-loop plan in disguise: adds :meth:`plan`.
+
+    A planner with tables takes the instance it plans for first (checked by
+    :meth:`_planned_instance`) and rebuilds its tables in :meth:`fit` when run on another.
+    """
+
+    def _planned_instance(self, instance) -> Instance:
+        """``instance`` if it is an :class:`Instance`, else an error naming the planner."""
+        if not isinstance(instance, Instance):
+            raise AoiOptError(f"{type(self).__name__} needs an Instance")
+        return instance
 
     def plan(self, instance: Instance | None = None) -> Plan:
         """One episode on ``instance`` (default: the one it was built for), as a Plan."""

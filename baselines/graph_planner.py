@@ -125,7 +125,6 @@ class GraphPlanner(Planner):
     Parameters
     ----------
     instance : Instance
-        The instance it plans for (tables are rebuilt if run on another).
     seed : int
         Seed of the balanced clustering that starts the grouping (default 0).
 
@@ -140,8 +139,7 @@ class GraphPlanner(Planner):
     name = "graph"
 
     def __init__(self, instance: Instance, seed: int = 0):
-        if not isinstance(instance, Instance):
-            raise AoiOptError("GraphPlanner needs an Instance")
+        instance = self._planned_instance(instance)
         if int(seed) != seed:
             raise AoiOptError(f"seed must be an integer, got {seed!r}")
         self.seed = int(seed)

@@ -39,7 +39,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
 from aoi_opt.policy import Planner
 from aoi_opt.validate import as_int
@@ -79,7 +78,6 @@ class GreedyPlanner(Planner):
     Parameters
     ----------
     instance : Instance
-        The instance it plans for (tables are rebuilt if run on another).
     lookahead : int
         Frames over which a move's power is averaged, >= 1 (1: purely myopic). Default 6.
     """
@@ -87,8 +85,7 @@ class GreedyPlanner(Planner):
     name = "greedy"
 
     def __init__(self, instance: Instance, lookahead: int = 6):
-        if not isinstance(instance, Instance):
-            raise AoiOptError("GreedyPlanner needs an Instance")
+        instance = self._planned_instance(instance)
         self.lookahead = as_int(lookahead, "lookahead", lo=1)
         self.fit(instance)
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from aoi_opt.errors import AoiOptError
 from aoi_opt.geometry import HOVER
 from aoi_opt.instance import Instance
 from aoi_opt.milp import solve_milp
@@ -76,8 +75,7 @@ class RecedingHorizon(Planner):
         threads: int = 1,
         warm_start: bool = True,
     ):
-        if not isinstance(instance, Instance):
-            raise AoiOptError("RecedingHorizon needs an Instance")
+        instance = self._planned_instance(instance)
         window = as_int(window, "window", lo=1)
         replan_every = as_int(replan_every, "replan_every", lo=1, hi=window)
         if time_limit is not None:
