@@ -233,22 +233,9 @@ def bench_policy(
 
 # ---------------------------------------------------------------------- command
 def _arguments(p: argparse.ArgumentParser) -> None:
-    from .cli import add_episode_arguments
-    from .registry import policy_names
+    from .cli import add_episode_arguments, add_policy_arguments
 
-    p.add_argument(
-        "--policy",
-        required=True,
-        metavar="NAME",
-        help=f"registered policy ({', '.join(policy_names())}) or module:factory",
-    )
-    p.add_argument(
-        "--option",
-        action="append",
-        default=[],
-        metavar="K=V",
-        help="keyword option of the policy factory (repeatable); V is read as JSON, else text",
-    )
+    add_policy_arguments(p, "--option", factories=True)
     p.add_argument(
         "--suite",
         default=DEFAULT_SUITE,
@@ -268,7 +255,7 @@ def _run(args: argparse.Namespace) -> int:
     from .cli import policy_options, print_json
     from .results import fmt
 
-    options = policy_options(args.option)
+    options = policy_options(args.option, "--option")
     report = (
         None
         if args.json or not sys.stderr.isatty()

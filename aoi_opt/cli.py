@@ -70,6 +70,8 @@ __all__ = [
     "positive_int",
     "nonnegative_int",
     "output_path",
+    "add_policy_arguments",
+    "key_values",
     "check_not_an_input",
     "print_json",
     "add_episode_arguments",
@@ -443,21 +445,7 @@ def _instance_from_device_file(args: argparse.Namespace) -> Instance:
 
 def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("policy")
-    from .registry import policy_names
-
-    g.add_argument(
-        "--policy",
-        required=True,
-        metavar="NAME",
-        help=f"registered policy: {', '.join(policy_names())}",
-    )
-    g.add_argument(
-        "--policy-option",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="keyword option for the policy factory; VALUE is read as JSON, else as text",
-    )
+    add_policy_arguments(g)
     add_episode_arguments(g)
     g.add_argument("--json", action="store_true", help="print one JSON object")
     g.add_argument(
@@ -469,17 +457,50 @@ def _simulate_arguments(p: argparse.ArgumentParser) -> None:
     add_instance_arguments(p)
 
 
-def policy_options(items: Sequence[str]) -> dict[str, Any]:
-    options = {}
+def add_policy_arguments(g, option_flag: str = "--policy-option", factories: bool = False) -> None:
+    """``--policy NAME`` and the repeatable ``KEY=VALUE`` option of its factory (read by
+    :func:`policy_options`), for ``simulate`` and ``bench``; ``factories``: NAME may also be
+    ``module:factory``."""
+    from .registry import policy_names
+
+    names = ", ".join(policy_names())
+    g.add_argument(
+        "--policy",
+        required=True,
+        metavar="NAME",
+        help=f"registered policy ({names}) or module:factory"
+        if factories
+        else f"registered policy: {names}",
+    )
+    g.add_argument(
+        option_flag,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword option of the policy factory (repeatable); VALUE is read as JSON, else text",
+    )
+
+
+def key_values(items: Sequence[str], flag: str) -> list[tuple[str, Any]]:
+    """The ``KEY=VALUE`` items of a repeatable ``flag`` as ``(key, value)`` pairs in order,
+    VALUE read as JSON, else kept as text; an item without ``=`` or key is an error naming
+    ``flag``."""
+    out = []
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
-            raise AoiOptError(f"--policy-option: expected KEY=VALUE, got {item!r}")
+            raise AoiOptError(f"{flag}: expected KEY=VALUE, got {item!r}")
         try:
-            options[key.strip()] = json.loads(text)
+            value = json.loads(text)
         except json.JSONDecodeError:
-            options[key.strip()] = text
-    return options
+            value = text
+        out.append((key.strip(), value))
+    return out
+
+
+def policy_options(items: Sequence[str], flag: str = "--policy-option") -> dict[str, Any]:
+    """The policy factory's keyword options from ``KEY=VALUE`` items (:func:`key_values`)."""
+    return dict(key_values(items, flag))
 
 
 def _simulate_run(args: argparse.Namespace) -> int:

@@ -12,10 +12,9 @@ failed cells); 2 on bad input; 130 on Ctrl-C (finished cells are kept: rerun to 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
-from aoi_opt.cli import Command, output_path, positive_int
+from aoi_opt.cli import Command, key_values, output_path, positive_int
 from aoi_opt.errors import AoiOptError
 
 from .base import STUDY_MODULES, StudyOptions, run_study
@@ -83,20 +82,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _budget_items(items) -> tuple:
-    out = []
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise AoiOptError(f"--budget: expected KEY=VALUE, got {item!r}")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        out.append((key.strip().replace("-", "_"), value))
-    return tuple(out)
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the study that ``args`` name; print its table and where the outputs are."""
     if args.name not in STUDY_MODULES:
@@ -107,7 +92,9 @@ def run(args: argparse.Namespace) -> int:
         quick=args.quick,
         seeds=args.seeds,
         episodes=args.episodes,
-        budget=_budget_items(args.budget),
+        budget=tuple(
+            (key.replace("-", "_"), value) for key, value in key_values(args.budget, "--budget")
+        ),
     )
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     outcome = run_study(
