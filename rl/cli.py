@@ -84,6 +84,11 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         ("--episodes", "episodes", positive_int, "N", None),  # None: the checkpoint's on resume
         ("--envs", "envs", positive_int, "B", d.envs),
         ("--train-seed", "seed", nonnegative_int, "S", d.seed),
+        ("--eval-every", "eval_every", nonnegative_int, "N", d.eval_every),
+        ("--eval-episodes", "eval_episodes", positive_int, "N", d.eval_episodes),
+        ("--eval-seed", "eval_seed", nonnegative_int, "S", d.eval_seed),
+        ("--checkpoint-every", "checkpoint_every", nonnegative_int, "N", d.checkpoint_every),
+        ("--threads", "threads", positive_int, "N", d.threads),
     ]
     _config_flags(g, rows, docs, d)
     g.add_argument(
@@ -95,13 +100,6 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         "with its own replay, streams, metrics and checkpoints under OUT/seed-S "
         "(replaces --train-seed)",
     )
-    rows = [
-        ("--eval-every", "eval_every", nonnegative_int, "N", d.eval_every),
-        ("--eval-episodes", "eval_episodes", positive_int, "N", d.eval_episodes),
-        ("--eval-seed", "eval_seed", nonnegative_int, "S", d.eval_seed),
-        ("--checkpoint-every", "checkpoint_every", nonnegative_int, "N", d.checkpoint_every),
-    ]
-    _config_flags(g, rows, docs, d)
     g.add_argument(
         "--out",
         default=None,
@@ -114,7 +112,6 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue from DIR/checkpoint.pt (--episodes may raise the budget)",
     )
-    _config_flags(g, [("--threads", "threads", positive_int, "N", d.threads)], docs, d)
     _add_device_arguments(g, docs, d)
     _add_dqn_arguments(p)
     add_instance_arguments(p)
