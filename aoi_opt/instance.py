@@ -20,7 +20,6 @@ import hashlib
 import json
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 
@@ -28,7 +27,7 @@ from . import channel
 from .clustering import balanced_clusters
 from .errors import InstanceFileError, ScenarioError
 from .geometry import Grid
-from .io import integer_array, read_versioned_json, write_json_atomic
+from .io import VersionedFile, integer_array
 from .resources import require_instance_memory
 from .scenario import Scenario
 
@@ -46,7 +45,7 @@ INSTANCE_VERSION = 1
 
 
 @dataclass(frozen=True, eq=False)
-class Instance:
+class Instance(VersionedFile):
     """A realised scenario.
 
     Attributes
@@ -60,6 +59,9 @@ class Instance:
     start_cells : ndarray of int64, shape (U, 2)
         Start cell ``(i, j)`` of each UAV.
     """
+
+    file_format = INSTANCE_FORMAT
+    file_version = INSTANCE_VERSION
 
     scenario: Scenario
     seed: int | None
@@ -179,16 +181,6 @@ class Instance:
             "cluster_of_device": self.cluster_of_device.tolist(),
             "start_cells": self.start_cells.tolist(),
         }
-
-    def save(self, path: str | Path) -> None:
-        """Write the instance file (atomically)."""
-        write_json_atomic(path, self.to_dict())
-
-    @classmethod
-    def load(cls, path: str | Path) -> Instance:
-        """Read an instance file; a malformed file raises :class:`InstanceFileError`."""
-        data = read_versioned_json(path, INSTANCE_FORMAT, (INSTANCE_VERSION,))
-        return cls.from_dict(data, source=str(path))
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "instance") -> Instance:

@@ -11,13 +11,21 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
 from .errors import InstanceFileError
 
-__all__ = ["write_json_atomic", "read_versioned_json", "atomic_write_bytes", "integer_array"]
+__all__ = [
+    "write_json_atomic",
+    "read_versioned_json",
+    "atomic_write_bytes",
+    "integer_array",
+    "VersionedFile",
+]
+
+_F = TypeVar("_F", bound="VersionedFile")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
@@ -68,6 +76,28 @@ def read_versioned_json(path: str | Path, fmt: str, versions: tuple[int, ...]) -
             f"{path}: field 'version' is {data.get('version')!r}; this aoi-opt reads {list(versions)}"
         )
     return data
+
+
+class VersionedFile:
+    """``save`` and ``load`` of a class kept as one versioned JSON file (instances, plans).
+
+    A subclass sets ``file_format`` and ``file_version`` and defines ``to_dict()``, the file
+    body, and the classmethod ``from_dict(data, source)``, its inverse (``source`` names the
+    file in errors).
+    """
+
+    file_format: ClassVar[str]
+    file_version: ClassVar[int]
+
+    def save(self, path: str | Path) -> None:
+        """Write the file (atomically)."""
+        write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def load(cls: type[_F], path: str | Path) -> _F:
+        """Read a file; a malformed one raises :class:`InstanceFileError`."""
+        data = read_versioned_json(path, cls.file_format, (cls.file_version,))
+        return cls.from_dict(data, source=str(path))
 
 
 def integer_array(value, name: str) -> np.ndarray:

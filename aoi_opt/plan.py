@@ -12,14 +12,13 @@ File format (``format = "aoi-opt/plan"``, ``version = 1``)::
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from .errors import IllegalPlanError, InstanceFileError
 from .geometry import MOVE_NAMES, N_MOVES
 from .instance import Instance
-from .io import integer_array, read_versioned_json, write_json_atomic
+from .io import VersionedFile, integer_array
 from .rollout import replay
 from .simulator import SwarmSimulator
 from .validate import FieldError, as_list
@@ -31,7 +30,7 @@ PLAN_VERSION = 1
 
 
 @dataclass(frozen=True, eq=False)
-class Plan:
+class Plan(VersionedFile):
     """An open-loop plan for one episode.
 
     Attributes
@@ -45,6 +44,9 @@ class Plan:
     meta : dict
         Free-form provenance (solver, status, ...).
     """
+
+    file_format = PLAN_FORMAT
+    file_version = PLAN_VERSION
 
     moves: np.ndarray
     clusters: np.ndarray
@@ -78,16 +80,6 @@ class Plan:
             "clusters": self.clusters.tolist(),
             "meta": self.meta,
         }
-
-    def save(self, path: str | Path) -> None:
-        """Write the plan file (atomically)."""
-        write_json_atomic(path, self.to_dict())
-
-    @classmethod
-    def load(cls, path: str | Path) -> Plan:
-        """Read a plan file; a malformed file raises :class:`InstanceFileError`."""
-        data = read_versioned_json(path, PLAN_FORMAT, (PLAN_VERSION,))
-        return cls.from_dict(data, source=str(path))
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "plan") -> Plan:
