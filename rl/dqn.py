@@ -269,7 +269,8 @@ class DQNLearner(QNetworks):
 
     def _td_step(self, encode: Callable[[torch.Tensor], torch.Tensor]) -> TDStep:
         """The step's arithmetic for this ``encode`` (built, and compiled, once)."""
-        if self._step is None or self._step.encode is not encode:
+        # == not is: a bound method (scheme.encode) is a new object at every attribute access.
+        if self._step is None or self._step.encode != encode:
             self._step = TDStep(self.cfg, self.n_clusters, encode, self.compile)
         return self._step
 

@@ -81,3 +81,12 @@ def test_a_compiler_failure_warns_once_and_runs_eagerly(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # eager from now on: no second warning
         step(learner.online, learner.target, batch, None)
+
+
+def test_the_step_is_built_once_for_a_scheme_s_encoder():
+    tr = _filled_trainer(DQNConfig(hidden=(8,), learning_starts=10**9))
+    rng = np.random.default_rng(2)
+    tr.learner.update(tr.replay.sample(8, rng), tr.scheme.encode)
+    first = tr.learner._step
+    tr.learner.update(tr.replay.sample(8, rng), tr.scheme.encode)  # a new bound-method object
+    assert tr.learner._step is first
