@@ -1,6 +1,6 @@
 """Benchmark: training speed against the machine's own matrix-product limit, in one run.
 
-Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick] [--compile budget|on|off]``.
+Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick] [--compile]``.
 
 It prints three tables, each from measurements of this run only:
 
@@ -26,6 +26,11 @@ It prints three tables, each from measurements of this run only:
     same three seeds trained one after another (each alone for the same time budget), at the
     default settings, U = 10: frames/s of all seeds together, and the batch's % of its limit.
 
+(d) **The compiled gradient step** (``TrainConfig.compile``) against the eager one: the same
+    updates on the same batches in interleaved blocks, CPU ms per update; "first block s" is
+    the wall time of the compiled learner's first block, compiling included (torch caches
+    compiled code on disk, so a second run of the benchmark compiles faster).
+
 Timing starts after the replay holds ``learning_starts`` frames; each rate is the best of
 the repeats. Run it on a quiet machine: two heavy processes halve each other's speed.
 """
@@ -33,9 +38,12 @@ the repeats. Run it on a quiet machine: two heavy processes halve each other's s
 from __future__ import annotations
 
 import argparse
+import copy
+import statistics
 import time
 from collections.abc import Callable
 
+import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
@@ -161,14 +169,13 @@ def measure(make: Callable[[], Trainer], budget_s: float) -> dict:
     }
 
 
-def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None, compile=None) -> Trainer:
-    """A trainer of the paper's budget (100 000 episodes: its budget-following settings);
-    ``compile`` None leaves the compiled step to the budget (on at this size)."""
+def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None, compile=False) -> Trainer:
+    """A trainer of the paper's budget (100 000 episodes: its budget-following settings)."""
     config = TrainConfig(scheme=scheme, episodes=100_000, compile=compile)
     return Trainer(instance, config, dqn, seeds=seeds)
 
 
-def table_limit(budget_s: float, uavs: tuple[int, ...], compile=None) -> None:
+def table_limit(budget_s: float, uavs: tuple[int, ...], compile=False) -> None:
     settings = {
         "defaults": DQNConfig(),
         "1/16 + Double": DQNConfig(updates_per_frame=1 / 16, double=True),
@@ -209,7 +216,7 @@ def authors_setting():
     return make_instance(scenario, seed=0)
 
 
-def table_same_work(budget_s: float, reference_frames: int, compile=None) -> None:
+def table_same_work(budget_s: float, reference_frames: int, compile=False) -> None:
     from reference_trainer import ReferenceTrainer
 
     instance = authors_setting()
@@ -240,7 +247,7 @@ def table_same_work(budget_s: float, reference_frames: int, compile=None) -> Non
     print(f"{fast:>22,.0f} {slow:>19,.0f} {fast / slow:>16.1f}", flush=True)
 
 
-def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=None) -> None:
+def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=False) -> None:
     instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
     dqn = DQNConfig()
     print(
@@ -267,27 +274,71 @@ def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=None) -> None:
         )
 
 
+def _update_cpu_ms(learner, batches, encode, offset) -> float:
+    """Process CPU ms per gradient step of ``learner`` over ``batches``."""
+    start = time.process_time()
+    for b in batches:
+        learner.update(b, encode, offset)
+    return 1e3 * (time.process_time() - start) / len(batches)
+
+
+def table_compiled_step(rounds: int) -> None:
+    """(d) The gradient step compiled against eager: the same updates on the same batches,
+    in interleaved blocks (so that a shared machine slows both alike), process CPU ms per
+    update, best and median over the blocks."""
+    print(
+        "\n(d) Compiled gradient step against eager (paper scenario, U = 10, batch 128, CPU ms per update)"
+    )
+    head = f"{'scheme':<9} {'settings':<14} {'eager best':>10} {'eager median':>12} {'compiled best':>13} {'compiled median':>15} {'first block s':>13}"
+    print(head)
+    print("-" * len(head))
+    instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
+    for scheme, (name, dqn) in (
+        ("co-marl", ("1/16 + Double", DQNConfig(updates_per_frame=1 / 16, double=True))),
+        ("pco-marl", ("defaults", DQNConfig())),
+    ):
+        trainer = paper_trainer(instance, scheme, dqn)
+        _warm(trainer)
+        eager = trainer.learner
+        compiled = copy.deepcopy(eager)
+        compiled.compile, compiled._step = True, None
+        rng = np.random.default_rng(0)
+        batches = [trainer.replay.sample(trainer.dqn.batch_size, rng) for _ in range(20)]
+        work = (batches, trainer.scheme.encode, trainer.reward_mean)
+        _update_cpu_ms(eager, *work)
+        start = time.perf_counter()
+        _update_cpu_ms(compiled, *work)  # the first call compiles
+        compile_s = time.perf_counter() - start
+        times = {"eager": [], "compiled": []}
+        for _ in range(rounds):
+            times["eager"].append(_update_cpu_ms(eager, *work))
+            times["compiled"].append(_update_cpu_ms(compiled, *work))
+        e, c = times["eager"], times["compiled"]
+        print(
+            f"{scheme:<9} {name:<14} {min(e):>10.2f} {statistics.median(e):>12.2f} "
+            f"{min(c):>13.2f} {statistics.median(c):>15.2f} {compile_s:>13.1f}",
+            flush=True,
+        )
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short budgets (smoke run)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     parser.add_argument("--seconds", type=float, default=None, help="timing spell per setting")
     parser.add_argument(
-        "--tables", default="abc", help="which tables to print, e.g. 'a' or 'bc' (default: abc)"
+        "--tables", default="abcd", help="which tables to print, e.g. 'a' or 'bd' (default: abcd)"
     )
     parser.add_argument(
-        "--compile",
-        choices=("budget", "on", "off"),
-        default="budget",
-        help="the compiled gradient step: as the budget sets it (on at the paper's), on, off",
+        "--compile", action="store_true", help="compile the gradient step (TrainConfig.compile)"
     )
     args = parser.parse_args(argv)
-    compile = {"budget": None, "on": True, "off": False}[args.compile]
+    compile = args.compile
     torch.set_num_threads(args.threads)
     budget = args.seconds if args.seconds is not None else (2.0 if args.quick else 10.0)
     print(
         f"torch {torch.__version__}, {args.threads} thread(s), timing spells of {budget:g} s, "
-        f"compiled step: {args.compile}"
+        f"compiled step: {'on' if args.compile else 'off (the default)'}"
     )
     if "a" in args.tables:
         table_limit(budget, (3, 10), compile)
@@ -295,6 +346,8 @@ def main(argv=None) -> None:
         table_same_work(budget, 200 if args.quick else 1000, compile)
     if "c" in args.tables:
         table_seeds(budget, (0, 1, 2), compile)
+    if "d" in args.tables:
+        table_compiled_step(3 if args.quick else 15)
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from aoi_opt.cli import (
 )
 from aoi_opt.errors import AoiOptError
 
-from .config import COMPILE_MIN_STEPS, SCHEMES, DQNConfig, TrainConfig
+from .config import SCHEMES, DQNConfig, TrainConfig
 
 __all__ = [
     "add_train_parser",
@@ -136,7 +136,7 @@ def _add_device_arguments(g, docs: dict, d) -> None:
         "--compile",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help=f"{docs['compile']}: from {COMPILE_MIN_STEPS} gradient steps",
+        help=f"{docs['compile']} (default: off; about 15 s to compile, a few %% faster steps)",
     )
     g.add_argument(
         "--progress",

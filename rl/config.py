@@ -40,7 +40,7 @@ from aoi_opt.validate import as_float, as_int, as_list
 
 from .errors import RLConfigError
 
-__all__ = ["DQNConfig", "TrainConfig", "SCHEMES", "budget_defaults", "COMPILE_MIN_STEPS"]
+__all__ = ["DQNConfig", "TrainConfig", "SCHEMES", "budget_defaults"]
 
 # Upper bounds, so that a setting can never ask for more memory than a machine holds (each
 # with the memory it implies): hidden layers of at most 4 096 units (a 4 096 x 4 096 layer is
@@ -173,11 +173,7 @@ class TrainConfig(_Config):
     max_joint_actions: int = _f(
         1 << 18, "largest C-RL joint action space (5C)^U held (2^18: U = 3 at C = 12 fits)"
     )
-    compile: bool | None = _f(
-        None,
-        "compile the gradient step with torch.compile (none: from the budget, on for long runs)",
-        bool,
-    )
+    compile: bool = _f(False, "compile the gradient step with torch.compile (rl.td_step)")
 
     def __post_init__(self):
         _choice(self, "scheme", SCHEMES)
@@ -189,8 +185,8 @@ class TrainConfig(_Config):
         _int_at_least(self, "max_joint_actions", 1, MAX_JOINT_ACTIONS)
         for name in ("eval_every", "checkpoint_every", "seed", "eval_seed"):
             _int_at_least(self, name, 0)
-        if self.compile is not None and not isinstance(self.compile, bool):
-            raise RLConfigError("compile", f"must be true, false or none, got {self.compile!r}")
+        if not isinstance(self.compile, bool):
+            raise RLConfigError("compile", f"must be true or false, got {self.compile!r}")
         if not isinstance(self.device, str) or not re.fullmatch(
             r"cpu|cuda(:\d+)?|mps", self.device
         ):
@@ -224,9 +220,6 @@ MAX_DEFAULT_ENVS = 64
 SHORT_RUN_STEPS = 10_000
 MIN_UPDATES_PER_FRAME = 1 / 64
 MAX_LEARNING_STARTS = 2_000
-#: Gradient steps from which a run compiles its step by default (compiling costs about 15 s
-#: once; a compiled step of the paper's networks saves about 2 ms: 20 000 steps save ~40 s).
-COMPILE_MIN_STEPS = 20_000
 
 
 def budget_defaults(
@@ -242,10 +235,7 @@ def budget_defaults(
       frames) takes 1/64 gradient step per frame; a short one takes about 10 000 steps in all,
       at most one per frame (400 episodes of the small scenario, 4 800 frames: 1 per frame);
     * ``learning_starts`` = min(2 000, F // 10), at least 1: a short run starts learning after a
-      tenth of its frames;
-    * ``compile`` (of :class:`TrainConfig`): on when the run takes at least
-      :data:`COMPILE_MIN_STEPS` gradient steps (``F * updates_per_frame``), where the
-      compiler's start-up cost is repaid.
+      tenth of its frames.
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -260,7 +250,4 @@ def budget_defaults(
         )
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
-    dqn = dqn.replace(**changes) if changes else dqn
-    if config.compile is None:
-        config = config.replace(compile=frames * dqn.updates_per_frame >= COMPILE_MIN_STEPS)
-    return config, dqn
+    return config, (dqn.replace(**changes) if changes else dqn)

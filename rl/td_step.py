@@ -6,14 +6,16 @@ pass written by hand, :func:`rl.networks.mlp_gradients`): no autograd, no state,
 tensor operations. That makes the whole step one graph for :func:`torch.compile`, which fuses
 the elementwise work between the matrix products (encoding, masks, arg-max, targets, the loss
 gradient, the ReLU masks, the bias sums) into a few loops and removes the per-operation
-dispatch, on a CPU a third of a small network's step. The matrix products stay the same calls
-(compiled code calls the same BLAS kernels), so the compiled step computes what the eager one
-does up to the rounding of fused reductions (tested).
+dispatch. The matrix products stay the same calls (compiled code calls the same BLAS
+kernels), so the compiled step computes what the eager one does up to the rounding of fused
+reductions (tested).
 
-Compiling costs seconds of start-up (about 15 s on the paper's shapes, once per process and
-batch shape), so it pays only for long runs: :func:`rl.config.budget_defaults` turns it on from
-:data:`rl.config.COMPILE_MIN_STEPS` gradient steps. Where compiling fails (no C compiler, an
-unsupported platform) the step warns once and runs eagerly.
+It is an option (``TrainConfig.compile``, ``aoi-opt train --compile``), off by default:
+measured on this project's 2-core CPU (``benchmarks/bench_training.py --tables d``: the same
+updates in interleaved blocks, the paper's networks at U = 10, batch 128), the compiled step
+was only 4-17% faster than the eager one, since the matrix products dominate; compiling costs
+5-20 s once per process and batch shape. Where compiling
+fails (no C compiler, an unsupported platform) the step warns once and runs eagerly.
 """
 
 from __future__ import annotations

@@ -173,11 +173,9 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     assert (short[0].envs, short[1].updates_per_frame, short[1].learning_starts) == (16, 1.0, 480)
     middle = budget_defaults(TrainConfig(episodes=2_000), DQNConfig(), horizon=12)
     assert middle[1].updates_per_frame == pytest.approx(10_000 / 24_000)
-    # Compiling the step pays from COMPILE_MIN_STEPS gradient steps (paper scale: 93 750).
-    assert paper[0].compile and not short[0].compile and not middle[0].compile
     given = DQNConfig(updates_per_frame=0.5, learning_starts=7)
-    assert budget_defaults(TrainConfig(episodes=400, envs=3, compile=True), given, horizon=12) == (
-        TrainConfig(episodes=400, envs=3, compile=True),
+    assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12) == (
+        TrainConfig(episodes=400, envs=3),
         given,
     )
     # The trainer stores the filled-in values: a resumed run with a raised budget keeps them.
