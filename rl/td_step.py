@@ -70,10 +70,12 @@ class TDStep:
         self._compiled_fn = torch.compile(self.gradients, dynamic=False) if compiled else None
         self._proven = False  # a compiled call has succeeded
 
-    def __call__(
-        self, online: StackedMLP, target: StackedMLP, batch: Batch, offset: torch.Tensor | None
-    ):
-        args = (
+    @staticmethod
+    def arguments(
+        online: StackedMLP, target: StackedMLP, batch: Batch, offset: torch.Tensor | None
+    ) -> tuple:
+        """The tensors :meth:`gradients` takes, in its order."""
+        return (
             online.weights,
             online.biases,
             target.weights,
@@ -86,6 +88,11 @@ class TDStep:
             batch.discount,
             offset,
         )
+
+    def __call__(
+        self, online: StackedMLP, target: StackedMLP, batch: Batch, offset: torch.Tensor | None
+    ):
+        args = self.arguments(online, target, batch, offset)
         if self._compiled_fn is None:
             return self.gradients(*args)
         if self._proven:

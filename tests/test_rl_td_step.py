@@ -63,19 +63,7 @@ def test_a_compiler_failure_warns_once_and_runs_eagerly(monkeypatch):
     with pytest.warns(RuntimeWarning, match="no C compiler here"):
         got = step(learner.online, learner.target, batch, None)
     assert step._compiled_fn is None
-    expected = step.gradients(
-        learner.online.weights,
-        learner.online.biases,
-        learner.target.weights,
-        learner.target.biases,
-        batch.observations,
-        batch.action,
-        batch.reward,
-        batch.next_legal,
-        batch.done,
-        batch.discount,
-        None,
-    )
+    expected = step.gradients(*step.arguments(learner.online, learner.target, batch, None))
     for e, g in zip(expected[0], got[0], strict=True):
         assert torch.equal(e, g)
     with warnings.catch_warnings():
