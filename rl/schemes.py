@@ -294,20 +294,19 @@ class CoMARL(Scheme):
         illegal = ~legal_action_mask(torch.from_numpy(legal_g).to(dev), c)
         illegal = illegal.view(sn, u_n, b, codec.n_actions(c))
         drawn = exploration(legal_g, c, eps, rng)
-        if drawn is not None:
-            explore = drawn[0].reshape(sn, u_n, b)
-            random = drawn[1].reshape(sn, u_n, b)
-        actions = np.empty((sn, u_n, b), dtype=np.int64)
+        if drawn is not None:  # on the device: no host round trip per UAV
+            explore, random = (torch.from_numpy(d.reshape(sn, u_n, b)).to(dev) for d in drawn)
+        chosen = torch.empty((sn, u_n, b), dtype=torch.int64, device=dev)
         for u in self.order:
             u = int(u)
             x = torch.cat([base[:, u], chosen_hot], dim=2)  # (S, B, in)
             q = learner.q_values_groups(slice(u, None, u_n), x)
-            a = q.masked_fill_(illegal[:, u], -torch.inf).argmax(dim=2).cpu().numpy()
+            a = q.masked_fill_(illegal[:, u], -torch.inf).argmax(dim=2)
             if drawn is not None:
-                a = np.where(explore[:, u], random[:, u], a)
-            actions[:, u] = a
-            chosen = torch.from_numpy(a).to(dev) + 1
-            chosen_hot[:, :, u * width : (u + 1) * width] = self._hot_table[chosen]
+                a = torch.where(explore[:, u], random[:, u], a)
+            chosen[:, u] = a
+            chosen_hot[:, :, u * width : (u + 1) * width] = self._hot_table[a + 1]
+        actions = chosen.cpu().numpy()
         # Action slots of the stored observations: v's action where v precedes u, else -1.
         per_episode = actions.transpose(0, 2, 1)[:, None]  # (S, 1, B, U)
         slots = np.where(self._precedes[None, :, None, :], per_episode, -1)  # (S, U, B, U)
