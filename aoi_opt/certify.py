@@ -10,7 +10,8 @@ Steps, each within its share of the budget (``time_limit``):
    registry, since :mod:`aoi_opt` never imports the planners), else round robin while
    hovering (always legal).
 2. **Bounds that take seconds**: the scheduling bound (:mod:`aoi_opt.bounds`) and the
-   trajectory Lagrangian (:mod:`aoi_opt.lagrangian`), aimed at the start plan's objective.
+   trajectory Lagrangian (:mod:`aoi_opt.lagrangian`), aimed at the start plan's objective
+   (and again after step 3, aimed at the best plan's, for the prices of step 5).
 3. **Partition plans** (:mod:`aoi_opt.partition_dp`): each UAV plans a group of clusters
    exactly by DP, the groups improved by local search, for ``partition_share`` of the
    budget; then the **neighbourhood search** (:mod:`aoi_opt.lns`): sliding windows of
@@ -20,13 +21,15 @@ Steps, each within its share of the budget (``time_limit``):
    ``max_variables``: warm-started from the best plan, for the rest of the budget; it proves
    small instances optimal.
 5. **Window decomposition bound**: exact MILPs on windows of frames priced by the
-   Lagrangian's cost-to-go, for what is left: with one price for every inner cut
+   Lagrangian's cost-to-go (written by service sequences, :mod:`aoi_opt.sequence_window`,
+   where ``C^L`` columns fit, else compactly), for what is left: with one price for every inner cut
    (:mod:`aoi_opt.stationary_bound`, three MILPs, the default ``window_prices="stationary"``)
    or with each cut's own prices (:mod:`aoi_opt.window_bound`, one MILP per window,
    ``window_prices="per-cut"``). Window lengths are tried in the order of ``bound_windows``,
    each with all the time left, moving on to the next only while every MILP of the last
    one was solved to optimality (longer windows are stronger and harder); the best bound
-   of those run is kept.
+   of those run is kept. Where the windows are written by service sequences they are
+   also priced at the frames of :data:`PRICE_SHARES`, each a valid bound.
 
 Every plan reported is replayed in the simulator (its objective is the replay); every bound
 is one of the proven bounds above; the gap is computed from these two numbers only.
@@ -48,6 +51,7 @@ from .milp import MAX_VARIABLES, estimate_size, solve_milp
 from .partition_dp import partition_search
 from .plan import Plan, evaluate_plan
 from .references import FEASIBLE, OPTIMAL, TIME_LIMIT, ReferenceResult, relative_gap
+from .sequence_window import MAX_COLUMNS
 from .start import start_plan
 from .stationary_bound import stationary_window_bound
 from .window_bound import window_bound
@@ -120,6 +124,7 @@ def certify(
     try:
         mu = _lagrangian_steps(cert, lagrangian_iterations)
         _plan_steps(cert, plan_share, partition_share, lns_window, lns_window_time, threads)
+        mu = _reprice(cert, mu, lagrangian_iterations)
         if estimate_size(instance) <= max_variables and cert.left() > 1:
             _milp_step(cert, threads, max_variables)
         _window_steps(cert, mu, bound_windows, window_prices, threads)
@@ -217,6 +222,25 @@ def _lagrangian_steps(cert: _Certificate, iterations: int) -> np.ndarray:
     return np.asarray(lag.extra["multipliers"])
 
 
+def _reprice(cert: _Certificate, mu: np.ndarray, iterations: int) -> np.ndarray:
+    """The trajectory Lagrangian again, aimed at the best plan's objective when the plan steps
+    improved on the start plan: its multipliers price the window bound (aimed at a closer
+    target they price it better: at U = 3 on the paper instance 2.698 instead of 2.695 with
+    4-frame windows, shared machine). Any multipliers give a valid window bound; returns the
+    new ones (``mu`` unchanged where the plans did not improve or no time is left)."""
+    first = cert.steps[0]["objective"]
+    if not cert.objective < first - 1e-9 or cert.left() <= 2:
+        return mu
+    lag = trajectory_bound(
+        cert.instance,
+        iterations=iterations,
+        target=cert.objective,
+        time_limit=max(cert.left() * 0.05, 1.0),
+    )
+    cert.note_bound("trajectory-bound", lag.bound, lag.solve_time_s)
+    return np.asarray(lag.extra["multipliers"])
+
+
 def _milp_step(cert: _Certificate, threads: int, max_variables: int) -> None:
     """The full MILP, warm-started from the best plan, for the time left."""
     res = solve_milp(
@@ -254,15 +278,38 @@ def _plan_steps(cert, plan_share, partition_share, lns_window, lns_window_time, 
         cert.note_plan(f"lns from {cert.plan_method}", res.plan, res.solve_time_s, "lns")
 
 
+#: Frames (as shares of T) whose cost-to-go also prices the sequence-formulated windows,
+#: after the middle cut: each is a valid bound, the best is kept (at U = 3 on the paper
+#: instance a quarter of T gave 2.6989, the middle 2.6981, with 4-frame windows).
+PRICE_SHARES = (0.25, 0.75)
+
+
 def _window_steps(cert, mu, bound_windows, window_prices, threads) -> None:
-    """The window bound at each length in turn, while the last one's MILPs all solved."""
+    """The window bound at each length in turn, while the last one's MILPs all solved; where
+    the windows are written by sequences (fast), also priced at the frames of
+    :data:`PRICE_SHARES`."""
     run = stationary_window_bound if window_prices == "stationary" else window_bound
+    T = cert.instance.scenario.horizon
     for window in bound_windows:
-        if cert.left() <= 1 or relative_gap(cert.objective, cert.bound) <= OPTIMAL_GAP:
-            break
-        res = run(
-            cert.instance, window=window, multipliers=mu, time_limit=cert.left(), threads=threads
-        )
-        cert.note_bound(f"{res.method} L={window}", res.bound, res.solve_time_s)
-        if any(row["status"] != "kOptimal" for row in res.extra["windows"]):
-            break  # a longer window would be harder still
+        # the sequence windows solve in minutes: to 1e-6, not 1e-4 (worth 2e-4 at U = 3)
+        tight = cert.instance.scenario.n_clusters**window <= MAX_COLUMNS
+        frames = [None]
+        if tight and window_prices == "stationary":
+            frames += [min(window * round(T * f / window), T - 1) for f in PRICE_SHARES]
+        for at in frames:
+            if cert.left() <= 1 or relative_gap(cert.objective, cert.bound) <= OPTIMAL_GAP:
+                return
+            kw = {} if at is None else {"at": at}
+            res = run(
+                cert.instance,
+                window=window,
+                multipliers=mu,
+                time_limit=cert.left(),
+                threads=threads,
+                rel_gap=1e-6 if tight else 1e-4,
+                **kw,
+            )
+            tag = "" if at is None else f" at={at}"
+            cert.note_bound(f"{res.method} L={window}{tag}", res.bound, res.solve_time_s)
+            if any(row["status"] != "kOptimal" for row in res.extra["windows"]):
+                return  # a longer window (or the next prices) would be no easier

@@ -49,6 +49,7 @@ from .instance import Instance
 from .lagrangian import lagrangian_potentials, trajectory_lagrangian
 from .milp import FreeStart, build_model
 from .references import ReferenceResult
+from .sequence_window import MAX_COLUMNS, sequence_window_value
 from .window_bound import checked_multipliers, start_states, window_cuts, window_value
 
 __all__ = ["union_start_states", "stationary_window_bound"]
@@ -86,6 +87,7 @@ def stationary_window_bound(
     time_limit: float | None = None,
     rel_gap: float = 1e-4,
     threads: int = 1,
+    formulation: str = "auto",
     progress=None,
 ) -> ReferenceResult:
     """The stationary-price window bound (module docstring).
@@ -107,6 +109,11 @@ def stationary_window_bound(
         Relative gap at which a MILP stops (its dual bound is used either way).
     threads : int
         HiGHS threads.
+    formulation : str
+        How each window MILP is written: ``"compact"`` (:func:`aoi_opt.milp.build_model`),
+        ``"sequences"`` (:mod:`aoi_opt.sequence_window`: one column per UAV service sequence,
+        much tighter; ``C^L`` columns) or ``"auto"``: sequences where ``C^L`` is at most
+        :data:`~aoi_opt.sequence_window.MAX_COLUMNS`, else compact. Both give proven bounds.
     progress : callable, optional
         Called with one line of text after each MILP.
 
@@ -119,6 +126,12 @@ def stationary_window_bound(
     start = time.perf_counter()
     s = instance.scenario
     T = s.horizon
+    if formulation not in ("auto", "compact", "sequences"):
+        raise AoiOptError(
+            f"formulation: got {formulation!r}; allowed: 'auto', 'compact', 'sequences'"
+        )
+    if formulation == "auto":
+        formulation = "sequences" if s.n_clusters ** int(window) <= MAX_COLUMNS else "compact"
     mu = checked_multipliers(instance, window, time_limit, multipliers, iterations, target)
     cuts = window_cuts(T, int(window))
     m = len(cuts) - 1
@@ -129,7 +142,8 @@ def stationary_window_bound(
     age_value, cell_value = lagrangian_potentials(instance, mu)
     prices = (age_value[at], np.where(np.isfinite(cell_value[at]), cell_value[at], 0.0))
     jobs = _window_jobs(instance, cuts, prices)
-    total, rows = _solve_jobs(instance, jobs, prices, start, time_limit, rel_gap, threads, progress)
+    solve = {"time_limit": time_limit, "rel_gap": rel_gap, "threads": threads}
+    total, rows = _solve_jobs(instance, jobs, prices, start, solve, formulation, progress)
     return ReferenceResult.lower_bound(
         "stationary-window-bound",
         float(total / T),
@@ -139,6 +153,7 @@ def stationary_window_bound(
         windows=rows,
         window=int(window),
         at=at,
+        formulation=formulation,
     )
 
 
@@ -161,10 +176,15 @@ def _window_jobs(instance: Instance, cuts: list[int], prices) -> list[tuple]:
     return jobs
 
 
-def _solve_jobs(instance, jobs, prices, start, time_limit, rel_gap, threads, progress):
+def _solve_jobs(instance, jobs, prices, start, solve, formulation, progress):
     """Solve each window MILP with its share of the time left (in proportion to how often
-    it counts); return ``sum count * proven value`` (summed units) and a row per MILP."""
+    it counts); return ``sum count * proven value`` (summed units) and a row per MILP (the
+    first window's row last)."""
     T = instance.scenario.horizon
+    time_limit = solve["time_limit"]
+    # the first window (fixed start) last: it is the slowest to prove, and takes what the
+    # others leave of their shares
+    jobs = jobs[1:] + jobs[:1]
     weights = np.array([count for _, count, _, _ in jobs], dtype=float)
     total, rows = 0.0, []
     for j, ((t0, t1), count, free, priced_end) in enumerate(jobs):
@@ -174,12 +194,17 @@ def _solve_jobs(instance, jobs, prices, start, time_limit, rel_gap, threads, pro
             kw["end_cell_cost"] = prices[1]
         if free is not None:
             kw["free_start"] = free
-        model = build_model(instance, **kw)
         left = None
         if time_limit is not None:
             share = weights[j] / weights[j:].sum()
             left = (time_limit - (time.perf_counter() - start)) * share
-        value, status = window_value(model, left, rel_gap, threads)
+        if formulation == "sequences":
+            value, status = sequence_window_value(
+                instance, **kw, time_limit=left, rel_gap=solve["rel_gap"], threads=solve["threads"]
+            )
+        else:
+            model = build_model(instance, **kw)
+            value, status = window_value(model, left, solve["rel_gap"], solve["threads"])
         if value is None:
             value = -np.inf
         total += count * value
