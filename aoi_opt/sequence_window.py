@@ -152,6 +152,37 @@ def _check(instance: Instance, horizon: int, groups: int, max_columns: int) -> N
         )
 
 
+def _start(instance: Instance, fs: FreeStart | None, start_cells, ages0):
+    """The window's start: UAVs per start group and each group's start-cell costs, the
+    allowed start ages (C, A + 1), their costs and the age caps."""
+    s, grid = instance.scenario, instance.grid
+    C, A = s.n_clusters, s.a_max
+    if fs is not None:
+        start_costs = [np.where(fs.cells, fs.cell_cost, np.inf)]
+        return np.array([s.uavs]), start_costs, fs.ages, fs.age_cost, fs.age_cap
+    cells0 = np.asarray(instance.start_flat if start_cells is None else start_cells)
+    starts, counts = np.unique(cells0, return_counts=True)
+    start_costs = [np.where(np.arange(grid.n_cells) == c, 0.0, np.inf) for c in starts]
+    ages = np.full(C, s.a_init) if ages0 is None else np.asarray(ages0, dtype=np.int64)
+    start_ages = np.zeros((C, A + 1), dtype=bool)
+    start_ages[np.arange(C), ages] = True
+    return counts, start_costs, start_ages, np.zeros((C, A + 1)), np.zeros(A + 1, dtype=np.int64)
+
+
+def _cap_rows(parts, r: int, cap: np.ndarray, pa: np.ndarray, jp: np.ndarray) -> int:
+    """(d) At most ``cap[a]`` clusters start at age a: rows appended to ``parts`` (rows,
+    cols, vals, lo, hi) from row ``r``; returns the next row."""
+    rows, cols, vals, lo, hi = parts
+    capped = np.flatnonzero(cap > 0)
+    if capped.size:
+        pos = np.full(cap.size, -1)
+        pos[capped] = np.arange(capped.size)
+        hit = pos[pa] >= 0
+        rows.append(r + pos[pa[hit]]), cols.append(jp[hit]), vals.append(np.ones(hit.sum()))
+        lo.append(np.full(capped.size, -np.inf)), hi.append(cap[capped].astype(float))
+    return r + capped.size
+
+
 def sequence_window_model(
     instance: Instance,
     horizon: int,
@@ -165,21 +196,11 @@ def sequence_window_model(
     """The window MILP of the module docstring as a :class:`~aoi_opt.milp.MilpModel` (only its
     matrix fields are meaningful; the index tables are empty). Objective in summed units
     divided by ``horizon``, as the compact window model's."""
-    s, grid = instance.scenario, instance.grid
-    C, L, U, A = s.n_clusters, int(horizon), s.uavs, s.a_max
-    fs = free_start
-    if fs is None:
-        cells0 = np.asarray(instance.start_flat if start_cells is None else start_cells)
-        starts, counts = np.unique(cells0, return_counts=True)
-        start_costs = [np.where(np.arange(grid.n_cells) == c, 0.0, np.inf) for c in starts]
-        ages = np.full(C, s.a_init) if ages0 is None else np.asarray(ages0, dtype=np.int64)
-        start_ages = np.zeros((C, A + 1), dtype=bool)
-        start_ages[np.arange(C), ages] = True
-        age_cost, cap = np.zeros((C, A + 1)), np.zeros(A + 1, dtype=np.int64)
-    else:
-        counts = np.array([U])
-        start_costs = [np.where(fs.cells, fs.cell_cost, np.inf)]
-        start_ages, age_cost, cap = fs.ages, fs.age_cost, fs.age_cap
+    s = instance.scenario
+    C, L, U = s.n_clusters, int(horizon), s.uavs
+    counts, start_costs, start_ages, age_cost, cap = _start(
+        instance, free_start, start_cells, ages0
+    )
     _check(instance, L, len(counts), max_columns)
     g_cols = [sequence_costs(instance, L, sc, end_cell_cost) for sc in start_costs]
     n_seq = C**L
@@ -208,14 +229,7 @@ def sequence_window_model(
             vals.append(-np.ones(n_seq))
     lo.append(np.full(L * C, -np.inf)), hi.append(np.zeros(L * C))
     r += L * C
-    capped = np.flatnonzero(cap > 0)
-    if capped.size:  # (d) at most cap[a] clusters start at age a
-        pos = np.full(A + 1, -1)
-        pos[capped] = np.arange(capped.size)
-        hit = pos[pa] >= 0
-        rows.append(r + pos[pa[hit]]), cols.append(jp[hit]), vals.append(np.ones(hit.sum()))
-        lo.append(np.full(capped.size, -np.inf)), hi.append(cap[capped].astype(float))
-        r += capped.size
+    r = _cap_rows((rows, cols, vals, lo, hi), r, cap, pa, jp)
     A_mat = sp.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r, n_cols)
     )
