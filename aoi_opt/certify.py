@@ -212,6 +212,12 @@ def _lagrangian_steps(cert: _Certificate, iterations: int) -> np.ndarray:
     """The scheduling bound, then the trajectory Lagrangian; returns its multipliers."""
     sched = scheduling_bound(cert.instance)
     cert.note_bound("scheduling-bound", sched.bound, sched.solve_time_s, first=True)
+    return _trajectory_prices(cert, iterations)
+
+
+def _trajectory_prices(cert: _Certificate, iterations: int) -> np.ndarray:
+    """The trajectory Lagrangian aimed at the best plan's objective, noted as a bound; returns
+    its multipliers (the prices of the window bounds)."""
     lag = trajectory_bound(
         cert.instance,
         iterations=iterations,
@@ -231,14 +237,7 @@ def _reprice(cert: _Certificate, mu: np.ndarray, iterations: int) -> np.ndarray:
     first = cert.steps[0]["objective"]
     if not cert.objective < first - 1e-9 or cert.left() <= 2:
         return mu
-    lag = trajectory_bound(
-        cert.instance,
-        iterations=iterations,
-        target=cert.objective,
-        time_limit=max(cert.left() * 0.05, 1.0),
-    )
-    cert.note_bound("trajectory-bound", lag.bound, lag.solve_time_s)
-    return np.asarray(lag.extra["multipliers"])
+    return _trajectory_prices(cert, iterations)
 
 
 def _milp_step(cert: _Certificate, threads: int, max_variables: int) -> None:
