@@ -20,7 +20,7 @@ the greedy planner's plan. Usage::
 within ``--certify-time`` seconds (default 600), with its value and seconds, then the best
 plan, the best bound and the certified gap ``(plan - bound) / plan``::
 
-    nice -n 10 python benchmarks/bench_references.py --certify 3 10 [--certify-time 600]
+    python benchmarks/bench_references.py --certify 3 10 [--certify-time 600]
 """
 
 from __future__ import annotations
