@@ -338,7 +338,7 @@ def _new_trainer(args: argparse.Namespace):
         threads=args.threads,
         device=args.device,
         max_joint_actions=args.max_joint_actions,
-        compile=args.compile,
+        compile=bool(args.compile),
     )
     return Trainer(instance, config, dqn, seeds=seeds if len(seeds) > 1 else None)
 
