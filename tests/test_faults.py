@@ -131,7 +131,13 @@ def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_
         cells=[{"study": c.study, "key": c.key, "task": c.task, "config": c.config} for c in cells],
         out=str(out),
     )
-    driver = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
+    # Started as from a shell: SIGINT at its default (an ignored SIGINT is inherited through
+    # exec, and Python then never raises KeyboardInterrupt; the test process may have one).
+    driver = subprocess.Popen(
+        [sys.executable, "-c", script],
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         _wait_until(lambda: read_record(out / "cells" / cells[0].filename, cells[0]) is not None)
         _wait_until(lambda: len(list((tmp_path / "pids").iterdir())) == 2)
