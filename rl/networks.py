@@ -129,12 +129,8 @@ class StackedMLP(nn.Module):
     def forward_groups(self, groups: slice, x: torch.Tensor) -> torch.Tensor:
         """Outputs ``(K, N, out_dim)`` of the K networks ``groups`` (a slice, e.g. ``u::U``)
         for inputs ``x`` of shape ``(K, N, in_dim)``; strided views, no weight copies."""
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b[groups], x, w[groups])
-            if i < last:
-                x = torch.relu_(x)
-        return x
+        weights = [w[groups] for w in self.weights]
+        return forward_saving(weights, [b[groups] for b in self.biases], x)[-1]
 
     @classmethod
     def stack(cls, nets: Sequence[StackedMLP]) -> StackedMLP:
