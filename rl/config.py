@@ -4,14 +4,19 @@
 Adam with learning rate 1e-4, gamma = 0.99 and the MSE loss; everything else is this project's
 choice, made to learn well on the batched trainer and written down here:
 
-* ``replay_size`` 100 000 frames per learner, ``batch_size`` 128;
+* ``replay_size`` 100 000 frames per learner, ``batch_size`` 128, Double DQN targets
+  (``double``);
 * settings that follow the budget (:func:`budget_defaults`, where left at None): at the
   paper's budget of 100 000 episodes (6 million frames) B = 64 parallel episodes,
-  ``updates_per_frame`` 1/64 (one gradient step per batched frame on 128 transitions per
-  learner, each transition replayed about twice: about 94 000 gradient steps) and
+  ``updates_per_frame`` 1/16 (four gradient steps per batched frame on 128 transitions per
+  learner, each transition replayed about 8 times: about 375 000 gradient steps) and
   ``learning_starts`` 2 000 frames; a short run plays at least 25 batches of episodes, takes
   about 10 000 gradient steps in all (at most one per frame) and starts learning after a
   tenth of its frames, so that 400 episodes of the small scenario learn too;
+* Double DQN and 1/16 step per frame come from the ``learner-settings`` study (README,
+  "Learner settings"): at 20 000 episodes of the paper scenario they bring Co- and PCo-MARL
+  at U = 10 from P1 about 5 (the earlier 1/64 without Double DQN, worse than the random walk)
+  to about 1.85, at four times the gradient steps;
 * epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames;
 * hard target updates every 250 gradient steps (soft updates with ``tau`` as an option);
 * rewards are multiplied by ``reward_scale`` = 0.1 before learning (a positive scale changes no
@@ -96,7 +101,7 @@ class DQNConfig(_Config):
     gamma: float = _f(0.99, "discount factor (paper: 0.99)")
     loss: str = _f("mse", "TD loss: 'mse' (paper) or 'huber'")
     huber_delta: float = _f(1.0, "Huber loss threshold, in scaled reward units")
-    double: bool = _f(False, "Double DQN targets (online arg-max, target value)")
+    double: bool = _f(True, "Double DQN targets (online arg-max, target value)")
     n_step: int = _f(1, "return length: n-step TD targets (1: one-step, the paper)")
     replay_size: int = _f(100_000, "replay capacity, frames per learner")
     batch_size: int = _f(128, "transitions per learner per gradient step")
@@ -218,7 +223,7 @@ def _int_at_least(cfg, name, lo, hi=None):
 MIN_BATCHES = 25
 MAX_DEFAULT_ENVS = 64
 SHORT_RUN_STEPS = 10_000
-MIN_UPDATES_PER_FRAME = 1 / 64
+MIN_UPDATES_PER_FRAME = 1 / 16
 MAX_LEARNING_STARTS = 2_000
 
 
@@ -231,9 +236,10 @@ def budget_defaults(
 
     * ``envs`` B = min(64, episodes // 25), at least 1: a short run plays at least 25 batches
       of episodes, so that the policy that collects the data improves between them;
-    * ``updates_per_frame`` = min(1, max(1/64, 10 000 / F)): a paper-scale run (6 million
-      frames) takes 1/64 gradient step per frame; a short one takes about 10 000 steps in all,
-      at most one per frame (400 episodes of the small scenario, 4 800 frames: 1 per frame);
+    * ``updates_per_frame`` = min(1, max(1/16, 10 000 / F)): a run of 160 000 frames or more
+      (the paper's: 6 million) takes 1/16 gradient step per frame; a shorter one takes about
+      10 000 steps in all, at most one per frame (400 episodes of the small scenario, 4 800
+      frames: 1 per frame);
     * ``learning_starts`` = min(2 000, F // 10), at least 1: a short run starts learning after a
       tenth of its frames.
 

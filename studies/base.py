@@ -81,26 +81,40 @@ class StudyOptions:
     budget: tuple[tuple[str, Any], ...] = ()
 
 
-#: DQN settings of ``--quick`` learners. The defaults (rl/config.py) take 1/64 gradient step
-#: per frame, sized for the paper's 6 M-frame budget; a few thousand episodes need more steps
-#: per frame and an earlier start to learn at all (the settings of tests/test_rl_quality.py).
+#: DQN settings of ``--quick`` learners. The defaults (rl/config.py) take 1/16 gradient step
+#: per frame at the paper's 6 M-frame budget; a few thousand episodes need more steps per frame
+#: and an earlier start to learn at all (the settings of tests/test_rl_quality.py). They keep
+#: the plain DQN targets (``double`` False) with which the quick figures were measured:
+#: Double DQN, now the default, was chosen at the paper's scale (``learner-settings``).
 QUICK_DQN: dict[str, Any] = {
+    "double": False,
     "learning_starts": 500,
     "updates_per_frame": 0.25,
     "target_period": 200,
 }
 
 
-def full_dqn_settings(changes: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Every :class:`rl.config.DQNConfig` field, the defaults with ``changes`` applied.
+def learner_cell_params(
+    train: dict[str, Any], changes: dict[str, Any] | None, instance: dict[str, Any]
+) -> dict[str, Any]:
+    """Cell parameters ``train`` and ``dqn`` of a learner, every setting written out.
 
-    Learner cells carry the whole setting, not only what differs from the defaults, so that
-    a cell's key says what it trained with: when a default changes, the cells it changes get
-    new keys and run again instead of passing an old record off as new.
+    ``dqn`` holds every :class:`rl.config.DQNConfig` field (the defaults with ``changes``
+    applied) and ``train`` the given :class:`rl.config.TrainConfig` fields, with the settings
+    that follow the budget (``envs``, ``updates_per_frame``, ``learning_starts``) filled in as
+    the trainer fills them in (:func:`rl.config.budget_defaults`, for the horizon of
+    ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key says what it trains
+    with: when a default or a budget rule changes, the cells it changes get new keys and run
+    again instead of passing an old record off as new.
     """
-    from rl.config import DQNConfig
+    from aoi_opt.scenario import Scenario
+    from rl.config import DQNConfig, TrainConfig, budget_defaults
 
-    return DQNConfig.from_dict(dict(changes or {})).to_dict()
+    horizon = Scenario.preset(instance["preset"], **instance.get("overrides", {})).horizon
+    config, dqn = budget_defaults(
+        TrainConfig(**train), DQNConfig.from_dict(dict(changes or {})), horizon
+    )
+    return {"train": {**train, "envs": config.envs}, "dqn": dqn.to_dict()}
 
 
 @dataclass(frozen=True)
@@ -133,16 +147,16 @@ class Budget:
         budget.validate()
         return budget
 
-    def learner_params(self) -> dict[str, Any]:
-        """Cell parameters of a learner under this budget: its training run and DQN settings.
+    def learner_params(self, instance: dict[str, Any]) -> dict[str, Any]:
+        """Cell parameters of a learner under this budget on ``instance`` (an instance spec):
+        its training run and DQN settings, written out (:func:`learner_cell_params`).
 
         Needs the fields ``episodes``, ``envs`` and ``dqn`` (a dict of
         :class:`rl.config.DQNConfig` fields; empty means the documented defaults).
         """
-        return {
-            "train": {"episodes": self.episodes, "envs": self.envs},
-            "dqn": full_dqn_settings(self.dqn),
-        }
+        return learner_cell_params(
+            {"episodes": self.episodes, "envs": self.envs}, self.dqn, instance
+        )
 
     def validate(self) -> None:
         """Raise :class:`AoiOptError` naming a bad field (subclasses extend this).

@@ -1,7 +1,7 @@
 """``learner-settings``: which DQN settings make the learners reproduce the paper, and at what cost.
 
-For each candidate setting (:data:`CANDIDATES`: today's defaults, more gradient steps per
-frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter exploration
+For each candidate setting (:data:`CANDIDATES`: the defaults before the study, more gradient
+steps per frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter exploration
 schedule, 3-step returns), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the paper scenario
 (instance seed 0), the training seeds of one setting are one job, trained together as one
 stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy evaluations every
@@ -32,22 +32,26 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.policy import mean_ci
 
-from .base import Budget, Study, StudyReport, full_dqn_settings, quick_note
+from .base import Budget, Study, StudyReport, learner_cell_params, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods
 from .outputs import fmt, mark_quick, markdown_table, save_figure, subplots
 from .stats import summary
 from .tasks import instance_spec
 
-__all__ = ["CANDIDATES", "PAPER_AOI", "SettingsBudget", "LearnerSettings", "STUDIES"]
+__all__ = ["CANDIDATES", "PAPER_AOI", "SettingsBudget", "LearnerSettings", "STUDIES", "is_defaults"]
 
 #: Candidate DQN settings: name -> :class:`rl.config.DQNConfig` fields changed from the defaults.
+#: Each names every setting it stands for (``double`` and the steps per frame too), so that a
+#: candidate keeps its meaning when a default changes. ``1/64`` is the defaults before this
+#: study (1/64 gradient step per frame at the paper's budget, no Double DQN); ``1/16 double``
+#: is what the study made the defaults (:data:`rl.config.MIN_UPDATES_PER_FRAME`, ``double``).
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "defaults": {},
-    "1/16": {"updates_per_frame": 1 / 16},
+    "1/64": {"updates_per_frame": 1 / 64, "double": False},
+    "1/16": {"updates_per_frame": 1 / 16, "double": False},
     "1/16 double": {"updates_per_frame": 1 / 16, "double": True},
     "1/16 double huber": {"updates_per_frame": 1 / 16, "double": True, "loss": "huber"},
-    "batch 512 double": {"batch_size": 512, "double": True},
+    "batch 512 double": {"batch_size": 512, "double": True, "updates_per_frame": 1 / 64},
     "1/16 double eps 0.25": {"updates_per_frame": 1 / 16, "double": True, "eps_decay": 0.25},
     "1/16 double 3-step": {"updates_per_frame": 1 / 16, "double": True, "n_step": 3},
 }
@@ -75,7 +79,7 @@ class SettingsBudget(Budget):
         "preset": "small",
         "uavs": (2,),
         "methods": ("pco-marl",),
-        "candidates": ("defaults", "1/16 double"),
+        "candidates": ("1/64", "1/16 double"),
         "seeds": 2,
         "episodes": 400,
         "eval_every": 100,
@@ -128,13 +132,16 @@ class LearnerSettings(Study):
                                 method=method,
                                 instance=inst,
                                 seed=s,
-                                train={
-                                    "episodes": b.episodes,
-                                    "envs": b.envs,
-                                    "eval_every": b.eval_every,
-                                    "eval_episodes": b.eval_episodes,
-                                },
-                                dqn=full_dqn_settings(CANDIDATES[cand]),
+                                **learner_cell_params(
+                                    {
+                                        "episodes": b.episodes,
+                                        "envs": b.envs,
+                                        "eval_every": b.eval_every,
+                                        "eval_episodes": b.eval_episodes,
+                                    },
+                                    CANDIDATES[cand],
+                                    inst,
+                                ),
                                 episodes=b.eval_episodes,
                                 tags={"candidate": cand, "uavs": u},
                             )
@@ -208,7 +215,7 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
     return [
         METHODS[method].label,
         str(u),
-        cand,
+        cand + (" (the defaults)" if is_defaults(cand, b, u) else ""),
         _pm(final),
         _pm(aoi),
         fmt(best["mean"]),
@@ -216,6 +223,16 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
         fmt(cpu["mean"], 3),
         reach_text,
     ]
+
+
+def is_defaults(cand: str, b: SettingsBudget, u: int) -> bool:
+    """Whether candidate ``cand`` trains with the defaults under budget ``b`` at ``u`` UAVs
+    (every setting equal once the budget-following ones are filled in)."""
+    train = {"episodes": b.episodes, "envs": b.envs}
+    inst = instance_spec(b.preset, b.instance_seed, uavs=u)
+    return learner_cell_params(train, CANDIDATES[cand], inst) == learner_cell_params(
+        train, {}, inst
+    )
 
 
 def _pm(s: dict) -> str:

@@ -89,7 +89,7 @@ class Trajectories(Study):
                     out.append(
                         Cell.make(
                             self.name, f"{name}/s{s}", "learner", seed=s, episodes=1,
-                            **b.learner_params(), **common,
+                            **b.learner_params(spec), **common,
                         )
                     )  # fmt: skip
             else:

@@ -8,12 +8,13 @@ import pytest
 
 from aoi_opt.errors import AoiOptError
 from studies.base import StudyOptions, get_study, run_study
-from studies.learner_settings import _time_to
+from studies.learner_settings import _time_to, is_defaults
+from studies.rekey import rekey_folder
 
 
 def test_quick_settings_study_writes_curves_and_a_row_per_setting(tmp_path):
     budget = (
-        ("candidates", ("defaults", "1/16 double")),
+        ("candidates", ("1/64", "1/16 double")),
         ("episodes", 64),
         ("envs", 16),
         ("eval_every", 32),
@@ -35,7 +36,7 @@ def test_quick_settings_study_writes_curves_and_a_row_per_setting(tmp_path):
         )
         assert 0 < r["result"]["train_cpu_s"]
     table = outcome.report.table
-    assert "| PCo-MARL | 2 | defaults |" in table and "| PCo-MARL | 2 | 1/16 double |" in table
+    assert "| PCo-MARL | 2 | 1/64 |" in table and "| PCo-MARL | 2 | 1/16 double |" in table
     assert (tmp_path / "learner-settings-objective.png").exists()
     assert (tmp_path / "learner-settings-average_aoi.png").exists()
 
@@ -52,3 +53,50 @@ def test_unknown_candidates_are_refused_before_any_cell():
     study = get_study("learner-settings")
     with pytest.raises(AoiOptError, match="candidates"):
         study.budget(StudyOptions(budget=(("candidates", ("fastest",)),)))
+
+
+def _paper_budget(**fields):
+    budget = tuple({"episodes": 20000, "uavs": (3,), "methods": ("pco-marl",), **fields}.items())
+    return get_study("learner-settings").budget(StudyOptions(budget=budget))
+
+
+def test_cells_write_out_the_settings_that_follow_the_budget(monkeypatch):
+    # A cell's key must change when a budget rule changes, or an old record passes as new.
+    study = get_study("learner-settings")
+    budget = _paper_budget(candidates=("batch 512 double",))
+    cell = study.cells(budget)[0]
+    dqn = cell.params["dqn"]
+    assert dqn["updates_per_frame"] == 1 / 64 and dqn["learning_starts"] == 2000
+    assert cell.params["train"]["envs"] == 64
+    import rl.config
+
+    monkeypatch.setattr(rl.config, "MAX_LEARNING_STARTS", 1000)
+    moved = study.cells(budget)[0]
+    assert moved.params["dqn"]["learning_starts"] == 1000 and moved.filename != cell.filename
+
+
+def test_the_defaults_are_marked_among_the_candidates():
+    budget = _paper_budget()
+    assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == ["1/16 double"]
+
+
+def test_legacy_records_move_to_their_written_out_keys(tmp_path):
+    # A record made when cells left the budget's settings at None and named the then defaults
+    # "defaults" lands on the file of today's "1/64" cell; a current record stays put.
+    study = get_study("learner-settings")
+    cells = {c.key: c for c in study.cells(_paper_budget(candidates=("1/64", "1/16 double")))}
+    current, legacy_of = cells["1-16_double/pco-marl/U3/s0"], cells["1-64/pco-marl/U3/s0"]
+    params = legacy_of.params
+    params["dqn"].update(updates_per_frame=None, learning_starts=None, double=False)
+    params["tags"]["candidate"] = "defaults"
+    legacy = {"study": study.name, "key": "defaults/pco-marl/U3/s0", "task": "learner"}
+    for rec, name in ((legacy | {"params": params}, "old.json"),
+                      (current.to_dict() | {"digest": current.digest}, current.filename)):  # fmt: skip
+        (tmp_path / name).write_text(json.dumps({**rec, "status": "ok", "result": {"x": 1}}))
+    assert rekey_folder(tmp_path) == [("old.json", legacy_of.filename)]
+    moved = json.loads((tmp_path / legacy_of.filename).read_text())
+    assert moved["params"] == legacy_of.params and moved["key"] == legacy_of.key
+    assert moved["digest"] == legacy_of.digest and moved["result"] == {"x": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [legacy_of.filename, current.filename]
+    )

@@ -23,7 +23,8 @@ from rl.config import DQNConfig, TrainConfig
 from rl.trainer import Trainer
 
 BUDGET = TrainConfig(episodes=4000, envs=64, seed=0, eval_episodes=10)
-LEARNER = DQNConfig(learning_starts=500, updates_per_frame=0.25, target_period=200)
+# The quick settings (studies.base.QUICK_DQN), plain DQN targets as measured below.
+LEARNER = DQNConfig(double=False, learning_starts=500, updates_per_frame=0.25, target_period=200)
 
 
 @pytest.fixture(scope="module")

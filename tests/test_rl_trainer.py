@@ -166,7 +166,7 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     paper = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60)
     assert (paper[0].envs, paper[1].updates_per_frame, paper[1].learning_starts) == (
         64,
-        1 / 64,
+        1 / 16,
         2_000,
     )
     short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12)
