@@ -1,9 +1,9 @@
 """``learner-settings``: which DQN settings make the learners reproduce the paper, and at what cost.
 
 For each candidate setting (:data:`CANDIDATES`: the defaults before the study, more gradient
-steps per frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter exploration
-schedule, 3-step returns), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the paper scenario
-(instance seed 0), the training seeds of one setting are one job, trained together as one
+steps per frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter
+exploration schedule, 3-step returns, four times more steps again), each scheme (Co-, PCo-,
+D-MARL) and each swarm size U on the paper scenario (instance seed 0), the training seeds of one setting are one job, trained together as one
 stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy evaluations every
 ``eval_every`` episodes. The report gives:
 
@@ -54,6 +54,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "batch 512 double": {"batch_size": 512, "double": True, "updates_per_frame": 1 / 64},
     "1/16 double eps 0.25": {"updates_per_frame": 1 / 16, "double": True, "eps_decay": 0.25},
     "1/16 double 3-step": {"updates_per_frame": 1 / 16, "double": True, "n_step": 3},
+    "1/4 double": {"updates_per_frame": 1 / 4, "double": True},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
