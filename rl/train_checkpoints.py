@@ -92,23 +92,27 @@ class TrainerCheckpoints:
         self.save_seed(0, path, include_replay=include_replay, exact=exact)
 
     @classmethod
-    def resume(cls, path: str | Path, **overrides):
+    def resume(cls, path: str | Path, exact_only: bool = False, **overrides):
         """A trainer continuing a checkpoint, a run folder, or a folder of seeds.
 
         ``path`` is a checkpoint file; or a run folder, whose newest readable generation
         (``checkpoint.pt``, else ``checkpoint-prev.pt``) is taken; or the folder of several
         seeds trained together (``seed-<s>`` subfolders), which resume together from the
-        newest generation that every seed holds. ``overrides`` replace :class:`TrainConfig`
-        fields (for example ``episodes`` to train longer, which stretches the epsilon
-        schedule, or ``out_dir``); the scheme, seed and learner settings stay those of the
-        checkpoint.
+        newest generation that every seed holds. With ``exact_only``, a folder's generations
+        written in the middle of a batch (a second Ctrl-C) are passed over, so that the
+        resumed run equals an uninterrupted one (a study's job must; CheckpointError when no
+        exact generation is left). ``overrides`` replace :class:`TrainConfig` fields (for
+        example ``episodes`` to train longer, which stretches the epsilon schedule, or
+        ``out_dir``); the scheme, seed and learner settings stay those of the checkpoint.
         """
         path = Path(path)
         seed_dirs = sorted(path.glob("seed-*")) if path.is_dir() else []
         if path.is_dir() and not seed_dirs:
-            return cls._resume_from([_newest_generation(path)], overrides, out_dir=None)
+            newest = _newest_generation(path, exact_only)
+            return cls._resume_from([newest], overrides, out_dir=None)
         if seed_dirs:
-            return cls._resume_from(_common_generation(seed_dirs), overrides, out_dir=path)
+            common = _common_generation(seed_dirs, exact_only)
+            return cls._resume_from(common, overrides, out_dir=path)
         return cls._resume_from([(path, load_checkpoint(path))], overrides, out_dir=None)
 
     @classmethod
@@ -182,34 +186,43 @@ class TrainerCheckpoints:
         run.last_stats = dict(p["last_stats"])
 
 
-def _generations(folder: Path) -> list[tuple[Path, dict]]:
-    """The readable checkpoints of a run folder, newest generation first."""
+def _generations(folder: Path, exact_only: bool = False) -> list[tuple[Path, dict]]:
+    """The readable checkpoints of a run folder, newest generation first (only those written
+    at a batch boundary, with ``exact_only``)."""
     found, errors = [], []
     for name in (CHECKPOINT_NAME, PREVIOUS_NAME):
         path = folder / name
         if not path.exists():
             continue
         try:
-            found.append((path, load_checkpoint(path)))
+            ckpt = load_checkpoint(path)
         except CheckpointError as exc:
             errors.append(str(exc))
+            continue
+        if exact_only and not ckpt.get("exact", True):
+            errors.append(f"{path}: written in the middle of a batch (not exact)")
+            continue
+        found.append((path, ckpt))
     if not found:
         why = "; ".join(errors) if errors else f"no {CHECKPOINT_NAME} or {PREVIOUS_NAME}"
         raise CheckpointError(f"{folder}: nothing to resume from ({why})")
     if errors:
-        warnings.warn(f"skipping unreadable checkpoint: {errors[0]}", stacklevel=4)
+        warnings.warn(f"skipping checkpoint: {errors[0]}", stacklevel=4)
     return found
 
 
-def _newest_generation(folder: Path) -> tuple[Path, dict]:
-    return max(_generations(folder), key=lambda pc: int(pc[1]["progress"]["episodes_done"]))
+def _newest_generation(folder: Path, exact_only: bool = False) -> tuple[Path, dict]:
+    return max(
+        _generations(folder, exact_only), key=lambda pc: int(pc[1]["progress"]["episodes_done"])
+    )
 
 
-def _common_generation(seed_dirs: list[Path]) -> list[tuple[Path, dict]]:
+def _common_generation(seed_dirs: list[Path], exact_only: bool = False) -> list[tuple[Path, dict]]:
     """For every seed folder, its checkpoint at the newest episode count that all of them hold
     (a crash between two seeds' writes leaves them one generation apart)."""
     per_seed = [
-        {int(c["progress"]["episodes_done"]): (p, c) for p, c in _generations(d)} for d in seed_dirs
+        {int(c["progress"]["episodes_done"]): (p, c) for p, c in _generations(d, exact_only)}
+        for d in seed_dirs
     ]
     common = set.intersection(*(set(g) for g in per_seed))
     if not common:

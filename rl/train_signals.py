@@ -1,5 +1,9 @@
-"""Ctrl-C during training: the first asks the trainer to stop after the running batch of
-episodes (an exact checkpoint follows), the second stops at once (:class:`rl.trainer.Trainer`)."""
+"""Stopping a training run: Ctrl-C or SIGTERM.
+
+The first asks the trainer to stop after the running batch of episodes (an exact checkpoint
+follows), the second stops at once (:class:`rl.trainer.Trainer`). SIGTERM counts like Ctrl-C,
+so that a run in the background (``nohup``, a study's worker, a batch scheduler's ``kill``) can
+be stopped without losing the episodes since its last checkpoint."""
 
 from __future__ import annotations
 
@@ -7,29 +11,41 @@ import signal
 import sys
 import threading
 
-__all__ = ["install_sigint"]
+__all__ = ["install_stop_signals"]
+
+#: The signals that stop a run.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-def install_sigint(stop: dict):
-    """First Ctrl-C asks to stop after the running batch; the second interrupts at once.
+def install_stop_signals(stop: dict):
+    """Handle Ctrl-C and SIGTERM: the first asks to stop after the running batch (sets
+    ``stop["requested"]``), the second raises KeyboardInterrupt at once. Returns a function
+    that puts the previous handlers back.
 
-    A process started with SIGINT ignored (``nohup``, a background job of a script) keeps
-    ignoring it, as Python itself does. The notice goes to stderr, so that stdout keeps
-    only what the command prints (``--json``)."""
+    A signal that the process was started with ignored (``nohup`` ignores SIGHUP, a background
+    job of a script SIGINT) stays ignored, as Python itself does. The notice goes to stderr,
+    so that stdout keeps only what the command prints (``--json``)."""
     if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         return lambda: None
 
     def handler(signum, frame):
         if stop["requested"]:
             raise KeyboardInterrupt
         stop["requested"] = True
+        name = "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
         print(
-            "\nstopping after this batch of episodes (Ctrl-C again to stop at once)",
+            f"\n{name}: stopping after this batch of episodes (again to stop at once)",
             file=sys.stderr,
             flush=True,
         )
 
-    previous = signal.signal(signal.SIGINT, handler)
-    return lambda: signal.signal(signal.SIGINT, previous)
+    previous = {}
+    for signum in STOP_SIGNALS:
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            previous[signum] = signal.signal(signum, handler)
+
+    def restore():
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+    return restore

@@ -64,7 +64,7 @@ from .replay import Replay, replay_bytes
 from .schemes import make_scheme
 from .train_checkpoints import TrainerCheckpoints
 from .train_metrics import METRIC_FIELDS, TrainerMetrics
-from .train_signals import install_sigint
+from .train_signals import install_stop_signals
 
 __all__ = ["Trainer", "TrainResult", "SeedResult", "METRIC_FIELDS", "seed_folder"]
 
@@ -419,7 +419,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             if run.out_dir is not None:
                 self._prepare_folder(run)
         stop = {"requested": False}
-        restore = install_sigint(stop)
+        restore = install_stop_signals(stop)
         bar = self._bar() if progress else None
         results = [SeedResult(run.config.seed) for run in self.runs]
         start_frames, start = self.frames, time.perf_counter()

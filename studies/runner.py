@@ -58,6 +58,7 @@ from aoi_opt.errors import AoiOptError
 from aoi_opt.io import write_json_atomic
 
 from .cells import INTERRUPTED_STATUS, Cell, canonical_json, jsonable
+from .stopping import StopRequest
 
 __all__ = [
     "CELL_FORMAT",
@@ -295,6 +296,9 @@ class _Worker:
             env=env,
             text=True,
             bufsize=1,
+            # Its own session: a terminal's Ctrl-C reaches the driver only, which passes it on
+            # once to each busy worker (studies.stopping).
+            start_new_session=True,
         )
         self.job: list[Cell] | None = None
         self.paths: list[Path] = []
@@ -358,7 +362,9 @@ class LocalExecutor:
         Raises
         ------
         KeyboardInterrupt
-            When a cell was stopped by Ctrl-C (after every worker is stopped).
+            When Ctrl-C or SIGTERM stopped the study, or a job reported that it was stopped
+            (:mod:`studies.stopping`: every busy worker is told once and answers after its
+            training run has written an exact checkpoint, or is ended after the grace period).
         """
         import selectors
 
@@ -371,7 +377,7 @@ class LocalExecutor:
         idle: list[_Worker] = []
         everyone: list[_Worker] = []
         sel = selectors.DefaultSelector()
-        interrupted = False
+        stop = StopRequest(lambda: [w.proc.pid for w in everyone if w.job is not None])
 
         def drop(worker: _Worker) -> None:  # stop it and forget it (a new one may start)
             worker.job = None
@@ -380,45 +386,51 @@ class LocalExecutor:
             worker.stop()
 
         try:
-            while queue or len(everyone) > len(idle):
-                while queue and (idle or len(everyone) < self.jobs):
-                    if idle:
-                        worker = idle.pop()
-                    else:
-                        worker = _Worker()
-                        everyone.append(worker)
-                        sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
-                    job = queue.pop(0)
-                    try:
-                        worker.send(job, Path(cell_dir))
-                    except OSError:  # it died while idle: the job never reached it
-                        queue.insert(0, job)
-                        drop(worker)
-                for key, _ in sel.select():
-                    worker = key.data
-                    job, paths = worker.job, worker.paths
-                    answer = _answer(worker.proc.stdout.readline())
-                    if job is None:  # an idle worker ended (killed from outside): drop it
-                        idle.remove(worker)
-                        drop(worker)
-                        continue
-                    if answer.get("interrupted"):
-                        interrupted = True
+            with stop.installed():
+                while (queue and not stop.requested) or len(everyone) > len(idle):
+                    while queue and not stop.requested and (idle or len(everyone) < self.jobs):
+                        if idle:
+                            worker = idle.pop()
+                        else:
+                            worker = _Worker()
+                            everyone.append(worker)
+                            sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
+                        job = queue.pop(0)
+                        try:
+                            worker.send(job, Path(cell_dir))
+                        except OSError:  # it died while idle: the job never reached it
+                            queue.insert(0, job)
+                            drop(worker)
+                    if stop.expired():
                         break
-                    records = [read_record(p, c) for p, c in zip(paths, job, strict=True)]
-                    if answer and all(r is not None for r in records):
-                        worker.job = None  # done; it waits for the next job
-                        idle.append(worker)
-                        yield from zip(job, records, strict=True)
-                        continue
-                    # It died, or answered without valid records: drop it (a new one starts).
-                    drop(worker)
-                    if worker.proc.returncode == INTERRUPTED_STATUS:
-                        interrupted = True
-                        break
-                    yield from _lost_records(worker, job, paths, records, answer)
-                if interrupted:
-                    raise KeyboardInterrupt
+                    # Wake each second while stopping, to end the grace period on time.
+                    for key, _ in sel.select(timeout=1.0 if stop.requested else None):
+                        worker = key.data
+                        job, paths = worker.job, worker.paths
+                        answer = _answer(worker.proc.stdout.readline())
+                        if job is None:  # an idle worker ended (killed from outside): drop it
+                            idle.remove(worker)
+                            drop(worker)
+                            continue
+                        if answer.get("interrupted"):  # its job stopped: so does the study
+                            drop(worker)
+                            stop.request()
+                            continue
+                        records = [read_record(p, c) for p, c in zip(paths, job, strict=True)]
+                        if answer and all(r is not None for r in records):
+                            worker.job = None  # done; it waits for the next job
+                            idle.append(worker)
+                            yield from zip(job, records, strict=True)
+                            continue
+                        # It died, or answered without valid records: drop it (a new one
+                        # starts). While stopping, its cells are left to the next run.
+                        drop(worker)
+                        if worker.proc.returncode == INTERRUPTED_STATUS or stop.requested:
+                            stop.request()
+                            continue
+                        yield from _lost_records(worker, job, paths, records, answer)
+            if stop.requested:
+                raise KeyboardInterrupt
         finally:
             sel.close()
             for worker in everyone:

@@ -28,6 +28,7 @@ task                   what it returns (besides ``instance_digest`` and ``n_clus
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -184,6 +185,7 @@ def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = N
 
 def _job_trainer(inst, config, dqn, seeds: list[int], workspace):
     """A fresh trainer, or (``workspace`` holding checkpoints of every seed) the resumed one."""
+    from rl.errors import CheckpointError
     from rl.trainer import Trainer, seed_folder
 
     several = len(seeds) > 1
@@ -192,7 +194,10 @@ def _job_trainer(inst, config, dqn, seeds: list[int], workspace):
     workspace = Path(workspace)
     folders = [seed_folder(workspace, s) for s in seeds] if several else [workspace]
     if all(any(f.glob("checkpoint*.pt")) for f in folders):
-        return Trainer.resume(workspace)
+        try:  # only from a batch boundary: the record must equal an uninterrupted job's
+            return Trainer.resume(workspace, exact_only=True)
+        except CheckpointError:  # nothing exact to resume from: start over
+            shutil.rmtree(workspace, ignore_errors=True)
     every = config.eval_every or max(1, config.episodes // 10)
     config = config.replace(out_dir=str(workspace), checkpoint_every=every)
     return Trainer(inst, config, dqn, seeds=seeds if several else None)

@@ -11,7 +11,8 @@ The worker runs the job (:func:`studies.runner.run_job`; a job of seeds trained 
 its checkpoints under ``work`` while it runs and resumes from them), writes each record to its path
 atomically *itself*, so that a finished job survives the death of the driver, and answers
 one JSON line ``{"keys": [KEY, ...]}`` (with ``"interrupted": true`` when the job was
-stopped by Ctrl-C, after which it exits with status 130 and writes no record). End of input
+stopped by SIGTERM or Ctrl-C, after which it exits with status 130 and writes no record; a
+training run stopped so has written an exact checkpoint first). End of input
 ends it. Whatever a cell prints goes to stderr: stdout is kept for the answers.
 
 The worker dies with its driver: on Linux the kernel sends it SIGKILL when the driver exits
@@ -56,10 +57,17 @@ def die_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Serve cells from stdin until it closes (module docstring)."""
     argv = sys.argv[1:] if argv is None else argv
     die_with_parent(int(argv[0]))
+    # SIGTERM (from the driver, studies.stopping) stops a job as Ctrl-C does; a training run
+    # replaces this handler while it runs, to stop after its batch with a checkpoint.
+    signal.signal(signal.SIGTERM, _interrupt)
     # Answers go to the original stdout; anything a cell prints goes to stderr.
     answers = os.fdopen(os.dup(1), "w", buffering=1)
     os.dup2(2, 1)

@@ -217,3 +217,62 @@ def test_a_record_missing_what_the_report_reads_is_invalid(tmp_path):
     bad["result"] = {"instance_digest": "x", "n_clusters": 2, "objective": "high",
                      "average_aoi": 1.0, "power_term": 0.0}  # fmt: skip
     assert "'objective' is str" in record_problem(bad)
+
+
+_LEARNER_DRIVER = """
+import sys
+from studies.cells import Cell
+from studies.runner import LocalExecutor, run_cells
+cells = [Cell(**c) for c in {cells!r}]
+try:
+    run_cells(cells, {out!r}, LocalExecutor(jobs=1), progress=False, log=lambda s: None)
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+def test_sigterm_to_a_study_stops_its_training_job_with_a_checkpoint_and_resumes_it(tmp_path):
+    """SIGTERM to the driver (how a background study is stopped): the busy worker's training
+    run stops after its batch and checkpoints the episodes played so far (not only those of
+    the last periodic checkpoint); the rerun resumes there, to the uninterrupted result."""
+    from studies.runner import job_workspace
+    from studies.tasks import instance_spec
+
+    cells = [
+        Cell.make(
+            "faults", f"learner/s{s}", "learner", method="pco-marl",
+            instance=instance_spec("small", 0, horizon=6), seed=s,
+            train={"episodes": 2000, "envs": 4},
+            dqn={"hidden": [16, 16], "learning_starts": 40, "batch_size": 16},
+            episodes=4,
+        )
+        for s in (0, 1)
+    ]  # fmt: skip
+    whole = _run(cells, tmp_path / "whole")
+    out = tmp_path / "out"
+    script = _LEARNER_DRIVER.format(
+        cells=[{"study": c.study, "key": c.key, "task": c.task, "config": c.config} for c in cells],
+        out=str(out),
+    )
+    driver = subprocess.Popen([sys.executable, "-c", script], start_new_session=True)
+    metrics = job_workspace(out / "work", cells) / "seed-0" / "metrics.csv"
+    try:
+        # Past the first periodic checkpoint (every 200 episodes), then some batches more.
+        _wait_until(lambda: metrics.exists() and len(metrics.read_text().splitlines()) > 60, 120)
+        driver.send_signal(signal.SIGTERM)
+        assert driver.wait(timeout=60) == 130
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+            driver.wait()
+    assert not list((out / "cells").glob("*.json"))  # no record of the stopped job
+    from rl.trainer import Trainer
+
+    stopped = Trainer.resume(metrics.parent.parent)
+    played = int(metrics.read_text().splitlines()[-1].split(",")[0])
+    assert played > 200 and stopped.episodes_done == played  # the stop's own checkpoint
+    resumed = _run(cells, out)
+    assert resumed.ran == 2 and not resumed.failed
+    for a, b in zip(whole.records, resumed.records, strict=True):
+        assert a["result"]["objective"] == b["result"]["objective"]
+        assert a["result"]["curve"]["train_objective"] == b["result"]["curve"]["train_objective"]

@@ -76,37 +76,70 @@ def default_sigint():
     signal.signal(signal.SIGINT, before)
 
 
-def _interrupt_second_batch(monkeypatch):
+def _interrupt_second_batch(monkeypatch, signum=signal.SIGINT):
     original = Trainer.play_batch
     calls = {"n": 0}
 
     def play_and_interrupt(self, batch):
         calls["n"] += 1
         if calls["n"] == 2:
-            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C in the middle of the second batch
+            os.kill(os.getpid(), signum)  # Ctrl-C (or SIGTERM) in the middle of the second batch
         return original(self, batch)
 
     monkeypatch.setattr(Trainer, "play_batch", play_and_interrupt)
     return lambda: monkeypatch.setattr(Trainer, "play_batch", original)
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["Ctrl-C", "SIGTERM"])
 def test_ctrl_c_finishes_the_batch_writes_a_checkpoint_and_resumes_exactly(
-    inst, tmp_path, monkeypatch, default_sigint
+    inst, tmp_path, monkeypatch, default_sigint, signum
 ):
     full = Trainer(inst, _cfg("co-marl"), DQN)
     full.train(progress=False, evaluate=False)
     out = tmp_path / "run"
     tr = Trainer(inst, _cfg("co-marl", out_dir=str(out)), DQN)
-    restore = _interrupt_second_batch(monkeypatch)
+    term_before = signal.getsignal(signal.SIGTERM)
+    restore = _interrupt_second_batch(monkeypatch, signum)
     result = tr.train(progress=False, evaluate=False)
     restore()
     assert result.interrupted and result.episodes_done == 8
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+    assert signal.getsignal(signal.SIGTERM) is term_before
     resumed = Trainer.resume(out / "checkpoint.pt")
     resumed.train(progress=False, evaluate=False)
     assert _same(_params(resumed), _params(full))
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert [int(r["episodes"]) for r in rows] == [4, 8, 12, 16, 20, 24]
+
+
+def test_exact_only_resumes_from_the_last_batch_boundary_not_a_hard_stop(
+    inst, tmp_path, monkeypatch, default_sigint
+):
+    full = Trainer(inst, _cfg("co-marl"), DQN)
+    full.train(progress=False, evaluate=False)
+    out = tmp_path / "run"
+    tr = Trainer(inst, _cfg("co-marl", out_dir=str(out), checkpoint_every=8), DQN)
+    original = Trainer.play_batch
+    calls = {"n": 0}
+
+    def hard_stop_in_fourth_batch(self, batch):
+        calls["n"] += 1
+        if calls["n"] == 4:  # two Ctrl-C: stop at once, mid-batch
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, batch)
+
+    monkeypatch.setattr(Trainer, "play_batch", hard_stop_in_fourth_batch)
+    assert tr.train(progress=False, evaluate=False).interrupted
+    monkeypatch.setattr(Trainer, "play_batch", original)
+    assert not load_checkpoint(out / "checkpoint.pt")["exact"]
+    with pytest.warns(UserWarning, match="middle of a batch"):
+        Trainer.resume(out)  # by default the newest, with a warning
+    with pytest.warns(UserWarning, match="not exact"):
+        resumed = Trainer.resume(out, exact_only=True)
+    assert resumed.episodes_done == 8  # the periodic checkpoint before the hard stop
+    resumed.train(progress=False, evaluate=False)
+    assert _same(_params(resumed), _params(full))
 
 
 def test_a_run_started_with_sigint_ignored_keeps_ignoring_it(inst, monkeypatch):
@@ -117,6 +150,11 @@ def test_a_run_started_with_sigint_ignored_keeps_ignoring_it(inst, monkeypatch):
         restore()
         assert not result.interrupted and result.episodes_done == 24
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        # SIGTERM still stops it after the batch: the way to stop a background run.
+        restore = _interrupt_second_batch(monkeypatch, signal.SIGTERM)
+        result = Trainer(inst, _cfg("co-marl"), DQN).train(progress=False, evaluate=False)
+        restore()
+        assert result.interrupted and result.episodes_done == 8
     finally:
         signal.signal(signal.SIGINT, before)
 
