@@ -28,12 +28,13 @@ from .geometry import N_MOVES
 from .instance import Instance
 from .io import integer_array
 
-__all__ = ["SwarmState", "StepResult", "SwarmSimulator"]
+__all__ = ["SwarmState", "StepResult", "FrameRules", "SwarmSimulator"]
 
 
 @dataclass(frozen=True)
 class SwarmState:
-    """State of B episodes.
+    """State of B episodes (numpy arrays; :class:`~aoi_opt.torch_simulator.TorchSwarmState` holds
+    the same fields as torch tensors).
 
     Attributes
     ----------
@@ -56,7 +57,8 @@ class SwarmState:
 
 @dataclass(frozen=True)
 class StepResult:
-    """What one frame returns; every array is batch first.
+    """What one frame returns; every array is batch first (torch tensors in
+    :class:`~aoi_opt.torch_simulator.TorchStepResult`).
 
     Attributes
     ----------
@@ -97,7 +99,49 @@ class StepResult:
     done: np.ndarray
 
 
-class SwarmSimulator:
+class FrameRules:
+    """What the numpy and the torch simulator share: an instance's scalars, and the costs and
+    result of a frame once its new cells, ages and served clusters are known (SPEC's cost
+    terms, written once).
+
+    Subclasses set ``legal_table`` (n_cells, 5) and ``bs_gain_table`` (n_cells,), indexed by
+    flat cell, in their own array type.
+    """
+
+    def __init__(self, instance: Instance):
+        s = instance.scenario
+        self.instance = instance
+        self.scenario = s
+        self.n_uavs = s.uavs
+        self.n_clusters = s.n_clusters
+        self.horizon = s.horizon
+        self.a_max = s.a_max
+        self.power_coef = s.zeta / s.devices
+        self.reward_power_coef = s.zeta / s.cluster_size
+
+    def _result(self, result_type, state, served, illegal, aoi_term, uav_power):
+        """The frame's ``result_type`` (:class:`StepResult` or its torch twin) from the new
+        ``state``, ``served`` (B, C), ``illegal`` (B, U), ``aoi_term`` (B,) and ``uav_power``
+        (B, U), all batch first in one array type."""
+        cells = state.cells
+        power_term = self.power_coef * uav_power.sum(axis=1)
+        rewards = -aoi_term[:, None] - self.reward_power_coef * uav_power
+        return result_type(
+            state=state,
+            aoi_term=aoi_term,
+            power_term=power_term,
+            cost=aoi_term + power_term,
+            rewards=rewards,
+            uav_power=uav_power,
+            served=served,
+            illegal=illegal,
+            legal=self.legal_table[cells],
+            bs_gain=self.bs_gain_table[cells],
+            done=state.frame >= self.horizon,
+        )
+
+
+class SwarmSimulator(FrameRules):
     """Batched, vectorised frames of one instance.
 
     Parameters
@@ -116,21 +160,13 @@ class SwarmSimulator:
     """
 
     def __init__(self, instance: Instance):
-        s = instance.scenario
-        self.instance = instance
-        self.scenario = s
-        self.n_uavs = s.uavs
-        self.n_clusters = s.n_clusters
-        self.horizon = s.horizon
-        self.a_max = s.a_max
+        super().__init__(instance)
         grid = instance.grid
         self.next_cell = grid.next_cell
         self.legal_table = grid.legal
         self.service_power = instance.service_power  # (n_cells, C), objective unit
         self.cluster_weights = instance.cluster_weights  # (C,)
         self.bs_gain_table = instance.bs_gain
-        self.power_coef = s.zeta / s.devices
-        self.reward_power_coef = s.zeta / s.cluster_size
 
     def reset(self, batch: int = 1) -> SwarmState:
         """B fresh episodes: every UAV at its start cell, every age ``A_0``."""
@@ -176,19 +212,5 @@ class SwarmSimulator:
 
         aoi_term = ages @ self.cluster_weights
         uav_power = self.service_power[cells, clusters]
-        power_term = self.power_coef * uav_power.sum(axis=1)
-        rewards = -aoi_term[:, None] - self.reward_power_coef * uav_power
-        frame = state.frame + 1
-        return StepResult(
-            state=SwarmState(cells, ages, frame),
-            aoi_term=aoi_term,
-            power_term=power_term,
-            cost=aoi_term + power_term,
-            rewards=rewards,
-            uav_power=uav_power,
-            served=served,
-            illegal=illegal,
-            legal=self.legal_table[cells],
-            bs_gain=self.bs_gain_table[cells],
-            done=frame >= self.horizon,
-        )
+        new_state = SwarmState(cells, ages, state.frame + 1)
+        return self._result(StepResult, new_state, served, illegal, aoi_term, uav_power)

@@ -38,7 +38,7 @@ import torch
 from .geometry import N_MOVES
 from .instance import Instance
 from .io import integer_array
-from .simulator import StepResult, SwarmState
+from .simulator import FrameRules, StepResult, SwarmState
 
 __all__ = ["TorchSwarmState", "TorchStepResult", "TorchSwarmSimulator", "usable_device"]
 
@@ -47,26 +47,9 @@ DTYPES = (torch.float64, torch.float32)
 
 
 @dataclass(frozen=True)
-class TorchSwarmState:
-    """State of B episodes on a torch device; the layout of :class:`SwarmState`.
-
-    Attributes
-    ----------
-    cells : Tensor of int64, shape (B, U)
-        Flat cell of each UAV (``i * grid_y + j``).
-    ages : Tensor of int64, shape (B, C)
-        AoI of each cluster's devices, frames, in ``[1, A_max]``.
-    frame : Tensor of int64, shape (B,)
-        Frames played so far.
-    """
-
-    cells: torch.Tensor
-    ages: torch.Tensor
-    frame: torch.Tensor
-
-    @property
-    def batch(self) -> int:
-        return self.cells.shape[0]
+class TorchSwarmState(SwarmState):
+    """State of B episodes on a torch device: the fields of :class:`SwarmState` (cells (B, U),
+    ages (B, C), frame (B,)) as int64 tensors."""
 
     def numpy(self) -> SwarmState:
         """The same state as numpy arrays (a copy to the host)."""
@@ -74,23 +57,12 @@ class TorchSwarmState:
 
 
 @dataclass(frozen=True)
-class TorchStepResult:
-    """What one frame returns, batch first; fields, shapes and meaning of :class:`StepResult`.
+class TorchStepResult(StepResult):
+    """What one frame returns, batch first: the fields, shapes and meaning of
+    :class:`StepResult` as tensors (``state`` a :class:`TorchSwarmState`).
 
     Float fields are in the simulator's dtype, indices int64, masks bool.
     """
-
-    state: TorchSwarmState
-    aoi_term: torch.Tensor
-    power_term: torch.Tensor
-    cost: torch.Tensor
-    rewards: torch.Tensor
-    uav_power: torch.Tensor
-    served: torch.Tensor
-    illegal: torch.Tensor
-    legal: torch.Tensor
-    bs_gain: torch.Tensor
-    done: torch.Tensor
 
     def numpy(self) -> StepResult:
         """The same result as numpy arrays (a copy to the host)."""
@@ -136,7 +108,7 @@ def usable_device(device: str | torch.device) -> torch.device:
         raise ValueError(f"device {device!r} cannot be used here: {exc}") from None
 
 
-class TorchSwarmSimulator:
+class TorchSwarmSimulator(FrameRules):
     """Batched frames of one instance on a torch device, equal to :class:`SwarmSimulator`'s.
 
     Parameters
@@ -171,17 +143,10 @@ class TorchSwarmSimulator:
     ):
         if dtype not in DTYPES:
             raise ValueError(f"dtype must be torch.float64 or torch.float32, got {dtype}")
+        super().__init__(instance)
         s = instance.scenario
-        self.instance = instance
-        self.scenario = s
         self.device = usable_device(device)
         self.dtype = dtype
-        self.n_uavs = s.uavs
-        self.n_clusters = s.n_clusters
-        self.horizon = s.horizon
-        self.a_max = s.a_max
-        self.power_coef = s.zeta / s.devices
-        self.reward_power_coef = s.zeta / s.cluster_size
         self.rtol = (2 * max(s.n_clusters, s.uavs) + 4) * torch.finfo(dtype).eps
         self._make_tables(instance)
 
@@ -261,22 +226,8 @@ class TorchSwarmSimulator:
 
         aoi_term = ages.to(self.dtype) @ self.cluster_weights
         uav_power = self._power_flat[cells * self.n_clusters + clusters]
-        power_term = self.power_coef * uav_power.sum(dim=1)
-        rewards = -aoi_term[:, None] - self.reward_power_coef * uav_power
-        frame = state.frame + 1
-        return TorchStepResult(
-            state=TorchSwarmState(cells, ages, frame),
-            aoi_term=aoi_term,
-            power_term=power_term,
-            cost=aoi_term + power_term,
-            rewards=rewards,
-            uav_power=uav_power,
-            served=served,
-            illegal=illegal,
-            legal=self.legal_table[cells],
-            bs_gain=self.bs_gain_table[cells],
-            done=frame >= self.horizon,
-        )
+        new_state = TorchSwarmState(cells, ages, state.frame + 1)
+        return self._result(TorchStepResult, new_state, served, illegal, aoi_term, uav_power)
 
     # ------------------------------------------------------------------ input checks
     def _check_state(self, state) -> TorchSwarmState:
