@@ -48,7 +48,7 @@ Examples
 --------
 >>> from aoi_opt import Scenario, make_instance
 >>> inst = make_instance(Scenario.preset("tiny", horizon=3), seed=0)
->>> value, status = sequence_window_value(inst, horizon=3)
+>>> value, status = sequence_window_value(sequence_window_model(inst, horizon=3))
 >>> status
 'kOptimal'
 """
@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -64,8 +65,15 @@ import scipy.sparse as sp
 from .errors import AoiOptError
 from .instance import Instance
 from .milp import FreeStart, MilpModel, highs_model, reset_highs_threads
+from .window_bound import window_value
 
-__all__ = ["MAX_COLUMNS", "sequence_costs", "cluster_patterns", "sequence_window_value"]
+__all__ = [
+    "MAX_COLUMNS",
+    "sequence_costs",
+    "cluster_patterns",
+    "sequence_window_model",
+    "sequence_window_value",
+]
 
 #: Most sequence columns (``C^L`` per start group) a window may have.
 MAX_COLUMNS = 300_000
@@ -264,24 +272,14 @@ def sequence_window_model(
 
 def _columns(model: MilpModel, keep: np.ndarray) -> MilpModel:
     """The model restricted to the columns ``keep`` (bool mask)."""
-    return MilpModel(
+    return replace(
+        model,
         c=model.c[keep],
-        offset=model.offset,
         A=model.A.tocsc()[:, keep].tocsr(),
-        row_lo=model.row_lo,
-        row_hi=model.row_hi,
         col_lo=model.col_lo[keep],
         col_hi=model.col_hi[keep],
         integer=model.integer[keep],
         blocks={},
-        n_index=model.n_index,
-        y_index=model.y_index,
-        s_index=model.s_index,
-        q_index=model.q_index,
-        r_index=model.r_index,
-        start_cells=model.start_cells,
-        ages0=model.ages0,
-        horizon=model.horizon,
         full=False,
         relaxed=False,
     )
@@ -300,8 +298,7 @@ def _run(model: MilpModel, options: dict):
 
 def _reduced_costs(model: MilpModel, threads: int):
     """The LP relaxation's value and reduced costs (model units), or None if it fails."""
-    relaxed = _columns(model, np.ones(model.n_vars, dtype=bool))
-    object.__setattr__(relaxed, "integer", np.zeros(model.n_vars, dtype=bool))
+    relaxed = replace(model, integer=np.zeros(model.n_vars, dtype=bool), relaxed=True)
     h = highs_model(relaxed, {"threads": threads, "output_flag": False}, False)
     reset_highs_threads()
     h.run()
@@ -334,40 +331,26 @@ def _fixed_columns(model, threads, deadline, direct_columns):
 
 
 def sequence_window_value(
-    instance: Instance,
-    horizon: int,
-    free_start: FreeStart | None = None,
-    start_cells=None,
-    ages0=None,
-    terminal_cost=None,
-    end_cell_cost=None,
+    model: MilpModel,
     time_limit: float | None = None,
     rel_gap: float = 1e-6,
     threads: int = 1,
-    max_columns: int = MAX_COLUMNS,
     direct_columns: int = 30_000,
 ):
     """Proven lower bound (summed units) on the window's least priced cost, and HiGHS's status
-    text; ``(None, status)`` when the solver stops without a finite dual bound. Arguments as
-    :func:`aoi_opt.milp.build_model`'s window options.
+    text; ``(None, status)`` when the solver stops without a finite dual bound: what
+    :func:`aoi_opt.window_bound.window_value` gives for the compact model, for the
+    :func:`sequence_window_model` ``model``. ``time_limit``: seconds from this call.
 
     Above ``direct_columns`` sequence columns the MILP keeps only the columns that reduced-
     cost fixing cannot rule out (:func:`_fixed_columns`): the optimum over them is the
     optimum over all, so its proven dual bound is a proven bound of the window."""
     start = time.perf_counter()
     deadline = math.inf if time_limit is None else start + time_limit
-    model = sequence_window_model(
-        instance, horizon, free_start, start_cells, ages0, terminal_cost, end_cell_cost, max_columns
-    )
     seq = model.blocks["x"]
     if seq.stop > direct_columns:
         keep = _fixed_columns(model, threads, deadline, direct_columns)
         if keep is not None:
             model = _columns(model, keep)
-    options = {"mip_rel_gap": rel_gap, "threads": threads, "output_flag": False}
-    if time_limit is not None:
-        options["time_limit"] = max(deadline - time.perf_counter(), 0.1)
-    status, dual, _ = _run(model, options)
-    if status not in ("kOptimal", "kTimeLimit", "kInterrupt") or not math.isfinite(dual):
-        return None, status
-    return float(dual) * model.horizon, status
+    left = None if time_limit is None else deadline - time.perf_counter()
+    return window_value(model, left, rel_gap, threads, {"presolve": "off"})

@@ -49,7 +49,7 @@ from .instance import Instance
 from .lagrangian import lagrangian_potentials, trajectory_lagrangian
 from .milp import FreeStart, build_model
 from .references import ReferenceResult
-from .sequence_window import MAX_COLUMNS, sequence_window_value
+from .sequence_window import MAX_COLUMNS, sequence_window_model, sequence_window_value
 from .window_bound import checked_multipliers, start_states, window_cuts, window_value
 
 __all__ = ["union_start_states", "stationary_window_bound"]
@@ -199,9 +199,8 @@ def _solve_jobs(instance, jobs, prices, start, solve, formulation, progress):
             share = weights[j] / weights[j:].sum()
             left = (time_limit - (time.perf_counter() - start)) * share
         if formulation == "sequences":
-            value, status = sequence_window_value(
-                instance, **kw, time_limit=left, rel_gap=solve["rel_gap"], threads=solve["threads"]
-            )
+            model = sequence_window_model(instance, **kw)
+            value, status = sequence_window_value(model, left, solve["rel_gap"], solve["threads"])
         else:
             model = build_model(instance, **kw)
             value, status = window_value(model, left, solve["rel_gap"], solve["threads"])

@@ -96,9 +96,12 @@ def start_states(instance: Instance, t: int, reach_steps: np.ndarray, prices) ->
     )
 
 
-def window_value(model, time_limit, rel_gap, threads):
-    """Proven lower bound on the window MILP (summed units) and the solver's status text."""
+def window_value(model, time_limit, rel_gap, threads, highs_options=None):
+    """Proven lower bound on the window MILP (summed units) and the solver's status text;
+    ``(None, status)`` when HiGHS stops without a finite dual bound. ``highs_options``: more
+    HiGHS options (a dict), e.g. ``{"presolve": "off"}``."""
     options = {"mip_rel_gap": rel_gap, "threads": threads, "output_flag": False}
+    options.update(highs_options or {})
     if time_limit is not None:
         options["time_limit"] = max(float(time_limit), 0.1)
     h = highs_model(model, options, False)

@@ -13,7 +13,7 @@ from aoi_opt import Scenario, make_instance
 from aoi_opt.errors import AoiOptError
 from aoi_opt.lagrangian import lagrangian_potentials, trajectory_bound
 from aoi_opt.milp import FreeStart, build_model
-from aoi_opt.sequence_window import sequence_window_value
+from aoi_opt.sequence_window import sequence_window_model, sequence_window_value
 from aoi_opt.stationary_bound import stationary_window_bound
 from aoi_opt.window_bound import start_states, window_value
 
@@ -39,7 +39,7 @@ def test_equal_to_the_compact_window_with_lagrangian_prices(small, t0, L):
     inst, mu = small
     kw = _window(inst, t0, L, mu)
     compact, _ = window_value(build_model(inst, **kw), None, 1e-9, 1)
-    value, status = sequence_window_value(inst, **kw, rel_gap=1e-9)
+    value, status = sequence_window_value(sequence_window_model(inst, **kw), rel_gap=1e-9)
     assert status == "kOptimal"
     assert value == pytest.approx(compact, rel=1e-7, abs=1e-9)
 
@@ -55,15 +55,17 @@ def test_never_above_the_compact_window_with_random_prices(small):
     kw["terminal_cost"] = rng.normal(0, 5, kw["terminal_cost"].shape)
     kw["terminal_cost"][:, 0] = 0.0
     compact, _ = window_value(build_model(inst, **kw), None, 1e-9, 1)
-    value, _ = sequence_window_value(inst, **kw, rel_gap=1e-9)
+    value, _ = sequence_window_value(sequence_window_model(inst, **kw), rel_gap=1e-9)
     assert value <= compact + 1e-7 * max(1.0, abs(compact))
 
 
 def test_reduced_cost_fixing_keeps_the_optimum(small):
     inst, mu = small
     kw = _window(inst, 4, 3, mu)
-    direct, _ = sequence_window_value(inst, **kw, rel_gap=1e-9)
-    fixed, status = sequence_window_value(inst, **kw, rel_gap=1e-9, direct_columns=5)
+    direct, _ = sequence_window_value(sequence_window_model(inst, **kw), rel_gap=1e-9)
+    fixed, status = sequence_window_value(
+        sequence_window_model(inst, **kw), rel_gap=1e-9, direct_columns=5
+    )
     assert status == "kOptimal"
     assert fixed == pytest.approx(direct, rel=1e-7, abs=1e-9)
 
@@ -81,8 +83,8 @@ def test_stationary_sequence_bound_below_exact_optimum_on_random_tiny_instances(
 def test_sequence_window_bad_input(small):
     inst, _ = small
     with pytest.raises(AoiOptError, match="horizon"):
-        sequence_window_value(inst, horizon=0)
+        sequence_window_model(inst, horizon=0)
     with pytest.raises(AoiOptError, match="max_columns"):
-        sequence_window_value(inst, horizon=12)
+        sequence_window_model(inst, horizon=12)
     with pytest.raises(AoiOptError, match="formulation"):
         stationary_window_bound(inst, window=2, iterations=10, formulation="dense")
