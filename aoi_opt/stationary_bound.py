@@ -50,7 +50,13 @@ from .lagrangian import lagrangian_potentials, trajectory_lagrangian
 from .milp import FreeStart, build_model
 from .references import ReferenceResult
 from .sequence_window import MAX_COLUMNS, sequence_window_model, sequence_window_value
-from .window_bound import checked_multipliers, start_states, window_cuts, window_value
+from .window_bound import (
+    checked_multipliers,
+    priced_start,
+    start_states,
+    window_cuts,
+    window_value,
+)
 
 __all__ = ["union_start_states", "stationary_window_bound"]
 
@@ -67,14 +73,7 @@ def union_start_states(instance: Instance, frames, reach_steps: np.ndarray, pric
         allowed = fs.ages.any(axis=0)
         capped &= ~allowed | (fs.age_cap > 0)
     cap = np.where(capped & ages.any(axis=0), instance.scenario.uavs, 0)
-    age_value, cell_value = prices
-    return FreeStart(
-        cells=cells,
-        ages=ages,
-        age_cap=cap.astype(np.int64),
-        cell_cost=-np.where(cells, cell_value, 0.0),
-        age_cost=-age_value,
-    )
+    return priced_start(cells, ages, cap.astype(np.int64), prices)
 
 
 def stationary_window_bound(

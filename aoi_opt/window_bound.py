@@ -86,11 +86,18 @@ def start_states(instance: Instance, t: int, reach_steps: np.ndarray, prices) ->
     cap = np.zeros(A + 1, dtype=np.int64)
     cap[1 : min(t, A - 1) + 1] = s.uavs
     cells = instance.grid.allowed & (reach_steps <= t)
+    return priced_start(cells, np.broadcast_to(ages, (s.n_clusters, A + 1)).copy(), cap, prices)
+
+
+def priced_start(cells, ages, age_cap, prices) -> FreeStart:
+    """The start set (``cells`` (n_cells,), ``ages`` (C, A_max + 1), ``age_cap``
+    (A_max + 1,)) priced by ``-phi``: ``prices = (age_value, cell_value)``, one frame's, its
+    cell price applied on the set's cells only."""
     age_value, cell_value = prices
     return FreeStart(
         cells=cells,
-        ages=np.broadcast_to(ages, (s.n_clusters, A + 1)).copy(),
-        age_cap=cap,
+        ages=ages,
+        age_cap=age_cap,
         cell_cost=-np.where(cells, cell_value, 0.0),
         age_cost=-age_value,
     )
