@@ -5,9 +5,9 @@ Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick]
 It prints three tables, each from measurements of this run only:
 
 (a) **Against the matmul limit.** Co-, PCo- and D-MARL at U = 3 and U = 10 on the paper
-    scenario (instance seed 0), with the default settings (:class:`rl.config.DQNConfig`) and
-    with 1/16 gradient step per frame and Double DQN (the settings that beat the paper at
-    U = 10), learning on: training frames/s, and the model's achieved GFLOP/s beside the
+    scenario (instance seed 0), with the default settings (:class:`rl.config.DQNConfig`: 1/16
+    gradient step per frame and Double DQN at the paper's budget) and with the defaults before
+    the learner-settings study (1/64 step per frame, plain targets), learning on: training frames/s, and the model's achieved GFLOP/s beside the
     limit of its own matrix products. FLOPs are counted by
     :class:`torch.utils.flop_counter.FlopCounterMode` over one whole batch of episodes of the
     trainer (acting and learning): matrix products only, two per multiply-add; elementwise
@@ -53,6 +53,8 @@ from rl.config import DQNConfig, TrainConfig
 from rl.trainer import Trainer
 
 SCHEMES = ("co-marl", "pco-marl", "d-marl")
+#: The defaults before the learner-settings study: 1/64 step per frame, plain DQN targets.
+OLD_DEFAULTS = DQNConfig(updates_per_frame=1 / 64, double=False)
 # Every overload, the out= ones included (a product written into a given buffer is a product).
 _MATMULS = {
     getattr(getattr(torch.ops.aten, name), overload)
@@ -178,7 +180,7 @@ def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None, compile=Fal
 def table_limit(budget_s: float, uavs: tuple[int, ...], compile=False) -> None:
     settings = {
         "defaults": DQNConfig(),
-        "1/16 + Double": DQNConfig(updates_per_frame=1 / 16, double=True),
+        "1/64 (old)": OLD_DEFAULTS,
     }
     print("\n(a) Against the matmul limit (paper scenario, instance seed 0, B = 64, batch 128)")
     head = f"{'scheme':<9} {'U':>3} {'settings':<14} {'frames/s':>9} {'GFLOP/s':>8} {'limit':>8} {'% of limit':>10} {'100k episodes':>13}"
@@ -228,6 +230,7 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False) -> No
         target_update="soft",
         tau=1e-3,
         learning_starts=32,
+        double=False,  # their targets: plain DQN
     )
     print(
         f"\n(b) Same work as the authors' trainer: {s.grid_x} x {s.grid_y} grid, D = {s.devices}, "
@@ -294,7 +297,7 @@ def table_compiled_step(rounds: int) -> None:
     print("-" * len(head))
     instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
     for scheme, (name, dqn) in (
-        ("co-marl", ("1/16 + Double", DQNConfig(updates_per_frame=1 / 16, double=True))),
+        ("co-marl", ("defaults", DQNConfig())),
         ("pco-marl", ("defaults", DQNConfig())),
     ):
         trainer = paper_trainer(instance, scheme, dqn)
