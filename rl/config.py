@@ -10,9 +10,10 @@ choice, made to learn well on the batched trainer and written down here:
   paper's budget of 100 000 episodes (6 million frames) B = 64 parallel episodes,
   ``updates_per_frame`` 1/16 (four gradient steps per batched frame on 128 transitions per
   learner, each transition replayed about 8 times: about 375 000 gradient steps) and
-  ``learning_starts`` 2 000 frames; a short run plays at least 25 batches of episodes, takes
-  about 10 000 gradient steps in all (at most one per frame) and starts learning after a
-  tenth of its frames, so that 400 episodes of the small scenario learn too;
+  ``learning_starts`` 2 000 frames, at the paper's ``lr`` 1e-4; a short run (under 160 000
+  frames) plays at least 25 batches of episodes, takes about 10 000 gradient steps in all (at
+  most one per frame), starts learning after a tenth of its frames and learns at ``lr`` 1e-3,
+  so that 400 episodes of the small scenario learn too;
 * Double DQN and 1/16 step per frame come from the ``learner-settings`` study (README,
   "Learner settings"): at 20 000 episodes of the paper scenario they bring Co- and PCo-MARL
   at U = 10 from P1 about 5 (the earlier 1/64 without Double DQN, worse than the random walk)
@@ -97,7 +98,7 @@ class DQNConfig(_Config):
     """One DQN learner set (one network per group, trained together)."""
 
     hidden: tuple[int, ...] = _f((64, 128, 64), "hidden layer widths (paper: 64, 128, 64)")
-    lr: float = _f(1e-4, "Adam learning rate (paper: 1e-4)")
+    lr: float | None = _f(None, "Adam learning rate (paper: 1e-4; none: from the budget)", float)
     gamma: float = _f(0.99, "discount factor (paper: 0.99)")
     loss: str = _f("mse", "TD loss: 'mse' (paper) or 'huber'")
     huber_delta: float = _f(1.0, "Huber loss threshold, in scaled reward units")
@@ -132,7 +133,9 @@ class DQNConfig(_Config):
             raise RLConfigError("hidden", f"need 1 to {MAX_LAYERS} widths, got {len(widths)}")
         hidden = tuple(as_int(h, "hidden", 1, MAX_WIDTH, RLConfigError) for h in widths)
         object.__setattr__(self, "hidden", hidden)
-        _positive(self, "lr", "reward_scale", "huber_delta", "centering_rate")
+        _positive(self, "reward_scale", "huber_delta", "centering_rate")
+        if self.lr is not None:
+            _positive(self, "lr")
         if self.updates_per_frame is not None:
             _positive(self, "updates_per_frame")
         gamma = as_float(self.gamma, "gamma", 0.0, 1.0, error=RLConfigError)
@@ -225,6 +228,12 @@ MAX_DEFAULT_ENVS = 64
 SHORT_RUN_STEPS = 10_000
 MIN_UPDATES_PER_FRAME = 1 / 16
 MAX_LEARNING_STARTS = 2_000
+#: The paper's learning rate, and the one of short runs: runs of fewer than
+#: SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME = 160 000 frames, which take about 10 000 gradient
+#: steps in all (at 1e-4 the networks barely move in so few steps).
+PAPER_LR = 1e-4
+SHORT_RUN_LR = 1e-3
+SHORT_RUN_FRAMES = round(SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME)
 
 
 def budget_defaults(
@@ -241,7 +250,10 @@ def budget_defaults(
       10 000 steps in all, at most one per frame (400 episodes of the small scenario, 4 800
       frames: 1 per frame);
     * ``learning_starts`` = min(2 000, F // 10), at least 1: a short run starts learning after a
-      tenth of its frames.
+      tenth of its frames;
+    * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
+      400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
+      robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -256,4 +268,6 @@ def budget_defaults(
         )
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
+    if dqn.lr is None:
+        changes["lr"] = PAPER_LR if frames >= SHORT_RUN_FRAMES else SHORT_RUN_LR
     return config, (dqn.replace(**changes) if changes else dqn)

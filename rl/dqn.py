@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from aoi_opt import actions as codec
 
 from .config import DQNConfig
+from .errors import RLConfigError
 from .masks import legal_action_mask, mask_illegal
 from .networks import StackedMLP
 from .replay import Batch
@@ -213,6 +214,10 @@ class DQNLearner(QNetworks):
         device: str | torch.device = "cpu",
         compile: bool = False,
     ):
+        if cfg.lr is None:
+            raise RLConfigError(
+                "lr", "left to the budget: fill it in first (rl.config.budget_defaults)"
+            )
         self.cfg = cfg
         self.compile = bool(compile)
         self._step: TDStep | None = None

@@ -100,7 +100,7 @@ def make_learned_policy(
     """
     import torch
 
-    from .config import DQNConfig
+    from .config import PAPER_LR, DQNConfig
     from .schemes import make_scheme
 
     if checkpoint is None:
@@ -110,7 +110,7 @@ def make_learned_policy(
             s.in_dim,
             s.n_clusters,
             s.controlled,
-            DQNConfig(),
+            DQNConfig(lr=PAPER_LR),  # untrained networks: the rate is never used
             torch.Generator().manual_seed(seed),
         )
         return LearnedPolicy(learner, make_scheme(scheme, instance))

@@ -5,9 +5,11 @@ from __future__ import annotations
 from aoi_opt import Scenario, make_instance
 from rl.config import DQNConfig, TrainConfig
 
-#: A small learner: two hidden layers of 16, learning after 48 frames, 1/4 step per frame.
+#: A small learner: two hidden layers of 16, learning after 48 frames, 1/4 step per frame, at
+#: the paper's rate (every setting that a run would fill in from its budget is given).
 DQN = DQNConfig(
     hidden=(16, 16),
+    lr=1e-4,
     learning_starts=48,
     batch_size=16,
     updates_per_frame=0.25,

@@ -141,7 +141,12 @@ def test_update_minimises_the_td_loss_of_the_formula(double, loss):
 def test_hard_and_soft_target_updates():
     batch = _batch(1, 8, 3, 1, 2, seed=0)
     hard = DQNLearner(
-        1, 3, 2, 1, DQNConfig(hidden=(4,), target_period=3), torch.Generator().manual_seed(0)
+        1,
+        3,
+        2,
+        1,
+        DQNConfig(hidden=(4,), target_period=3, lr=1e-4),
+        torch.Generator().manual_seed(0),
     )
     for i in range(1, 7):
         hard.update(batch, lambda r: r)
@@ -155,7 +160,7 @@ def test_hard_and_soft_target_updates():
         3,
         2,
         1,
-        DQNConfig(hidden=(4,), target_update="soft", tau=0.5),
+        DQNConfig(hidden=(4,), target_update="soft", tau=0.5, lr=1e-4),
         torch.Generator().manual_seed(0),
     )
     before = soft.target.weight0.detach().clone()

@@ -23,8 +23,10 @@ from rl.config import DQNConfig, TrainConfig
 from rl.trainer import Trainer
 
 BUDGET = TrainConfig(episodes=4000, envs=64, seed=0, eval_episodes=10)
-# The quick settings (studies.base.QUICK_DQN), plain DQN targets as measured below.
-LEARNER = DQNConfig(double=False, learning_starts=500, updates_per_frame=0.25, target_period=200)
+# The quick settings (studies.base.QUICK_DQN): plain DQN targets, the paper's rate.
+LEARNER = DQNConfig(
+    double=False, lr=1e-4, learning_starts=500, updates_per_frame=0.25, target_period=200
+)
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +55,8 @@ def test_learned_scheme_beats_round_robin_and_random_walk(scheme, small_instance
 
 def test_a_short_run_with_the_defaults_beats_round_robin(small_instance, baseline_scores):
     # aoi-opt train --scheme pco-marl --scenario small --episodes 400, nothing else given:
-    # the defaults follow the budget (16 parallel episodes, 1 gradient step per frame).
+    # the defaults follow the budget (16 parallel episodes, 1 gradient step per frame, lr 1e-3).
     trainer = Trainer(small_instance, TrainConfig(scheme="pco-marl", episodes=400, seed=0))
-    assert (trainer.config.envs, trainer.dqn.updates_per_frame) == (16, 1.0)
+    assert (trainer.config.envs, trainer.dqn.updates_per_frame, trainer.dqn.lr) == (16, 1.0, 1e-3)
     score = trainer.train(progress=False).final_eval
     assert score.objective < baseline_scores["round-robin"], (score.to_dict(), baseline_scores)

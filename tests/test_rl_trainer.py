@@ -207,11 +207,16 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
         1 / 16,
         2_000,
     )
+    assert paper[1].lr == 1e-4  # the paper's rate from 160 000 frames on
     short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12)
     assert (short[0].envs, short[1].updates_per_frame, short[1].learning_starts) == (16, 1.0, 480)
+    assert short[1].lr == 1e-3
     middle = budget_defaults(TrainConfig(episodes=2_000), DQNConfig(), horizon=12)
     assert middle[1].updates_per_frame == pytest.approx(10_000 / 24_000)
-    given = DQNConfig(updates_per_frame=0.5, learning_starts=7)
+    edge = budget_defaults(TrainConfig(episodes=16_000), DQNConfig(), horizon=10)  # 160 000
+    below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10)
+    assert (edge[1].lr, edge[1].updates_per_frame, below[1].lr) == (1e-4, 1 / 16, 1e-3)
+    given = DQNConfig(updates_per_frame=0.5, learning_starts=7, lr=3e-4)
     assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12) == (
         TrainConfig(episodes=400, envs=3),
         given,
