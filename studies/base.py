@@ -39,6 +39,7 @@ from .runner import RunSummary, make_executor, run_cells, study_lock
 __all__ = [
     "StudyOptions",
     "Budget",
+    "LearnerBudget",
     "Study",
     "StudyReport",
     "StudyOutcome",
@@ -147,38 +148,15 @@ class Budget:
         budget.validate()
         return budget
 
-    def learner_params(self, instance: dict[str, Any]) -> dict[str, Any]:
-        """Cell parameters of a learner under this budget on ``instance`` (an instance spec):
-        its training run and DQN settings, written out (:func:`learner_cell_params`).
-
-        Needs the fields ``episodes``, ``envs`` and ``dqn`` (a dict of
-        :class:`rl.config.DQNConfig` fields; empty means the documented defaults).
-        """
-        return learner_cell_params(
-            {"episodes": self.episodes, "envs": self.envs}, self.dqn, instance
-        )
-
     def validate(self) -> None:
         """Raise :class:`AoiOptError` naming a bad field (subclasses extend this).
 
-        Every field is checked against its annotation (:func:`_typed`), and the learners'
-        settings (``episodes``, ``envs``, ``dqn``) against :mod:`rl.config`, so a bad value is
+        Every field is checked against its annotation (:func:`_typed`), so a bad value is
         refused here, before any cell starts, not found failing in every cell.
         """
         hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
             _typed(f.name, getattr(self, f.name), hints[f.name])
-        if hasattr(self, "dqn") and hasattr(self, "episodes"):
-            from rl.config import DQNConfig, TrainConfig
-
-            try:
-                DQNConfig.from_dict(dict(self.dqn))
-            except AoiOptError as exc:
-                raise AoiOptError(f"budget dqn: {exc}") from None
-            try:
-                TrainConfig(episodes=self.episodes, envs=getattr(self, "envs", 1))
-            except AoiOptError as exc:
-                raise AoiOptError(f"budget: {exc}") from None
 
     def to_dict(self) -> dict[str, Any]:
         return jsonable(dataclasses.asdict(self))
@@ -192,6 +170,47 @@ class Budget:
         if getattr(self, "dqn", None):
             parts.append("DQN " + ", ".join(f"{k}={v}" for k, v in self.dqn.items()))
         return ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class LearnerBudget(Budget):
+    """Base of the budgets of studies that train learners: the training run of every learner.
+
+    Attributes
+    ----------
+    episodes : int
+        Training episodes of each learner (the paper's 100 000).
+    envs : int
+        Parallel environments of each training run.
+    dqn : dict
+        :class:`rl.config.DQNConfig` fields to change; empty means the documented defaults.
+    """
+
+    episodes: int = 100_000
+    envs: int = 64
+    dqn: dict = field(default_factory=dict)
+
+    def learner_params(self, instance: dict[str, Any]) -> dict[str, Any]:
+        """Cell parameters of a learner under this budget on ``instance`` (an instance spec):
+        its training run and DQN settings, written out (:func:`learner_cell_params`)."""
+        return learner_cell_params(
+            {"episodes": self.episodes, "envs": self.envs}, self.dqn, instance
+        )
+
+    def validate(self) -> None:
+        """:meth:`Budget.validate`, then ``episodes``, ``envs`` and ``dqn`` against
+        :mod:`rl.config`, so bad learner settings are refused before any cell trains."""
+        super().validate()
+        from rl.config import DQNConfig, TrainConfig
+
+        try:
+            DQNConfig.from_dict(dict(self.dqn))
+        except AoiOptError as exc:
+            raise AoiOptError(f"budget dqn: {exc}") from None
+        try:
+            TrainConfig(episodes=self.episodes, envs=self.envs)
+        except AoiOptError as exc:
+            raise AoiOptError(f"budget: {exc}") from None
 
 
 #: Integer budget fields (or their entries) that count something and so must be >= 1; every

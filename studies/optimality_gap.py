@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
 
-from .base import QUICK_DQN, Budget, Study, StudyReport, quick_note
+from .base import QUICK_DQN, LearnerBudget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, crl_runs, method
 from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
@@ -52,7 +52,7 @@ _ALL = (
 
 
 @dataclass(frozen=True)
-class GapBudget(Budget):
+class GapBudget(LearnerBudget):
     """Budget of ``optimality-gap``: the paper's 100 000 training episodes by default."""
 
     preset: str = "small"
@@ -60,12 +60,9 @@ class GapBudget(Budget):
     horizons: tuple[int, ...] = (8, 12)
     instance_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     seeds: int = 5
-    episodes: int = 100_000
-    envs: int = 64
     eval_episodes: int = 100
     milp_time_limit: float = 3600.0
     methods: tuple[str, ...] = _ALL
-    dqn: dict = field(default_factory=dict)
     #: U at which C-RL is trained (where its joint action space also fits). At U = 3 its
     #: 20^3 joint actions cost a third of the quick run and still end above the random walk
     #: at 5 000 episodes, so --quick leaves U = 3 out.

@@ -29,7 +29,7 @@ import numpy as np
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
 
-from .base import QUICK_DQN, Budget, Study, StudyReport, quick_note
+from .base import QUICK_DQN, LearnerBudget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, crl_runs, method
 from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
@@ -69,14 +69,11 @@ _QUICK_MPC = {"window": 3, "replan_every": 3, "time_limit": 2.0}
 
 
 @dataclass(frozen=True)
-class _SweepBudget(Budget):
+class _SweepBudget(LearnerBudget):
     preset: str = "paper"
     seeds: int = 3
-    episodes: int = 100_000
-    envs: int = 64
     eval_episodes: int = 100
     mpc_options: dict = field(default_factory=dict)
-    dqn: dict = field(default_factory=dict)
     #: Seconds of ``aoi-opt certify`` per instance for the certified band (quick: 5 s).
     certify_time: float = 300.0
 

@@ -10,14 +10,14 @@ Bottom row: a timeline, frame by frame, of the cluster each UAV serves (same col
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from aoi_opt.errors import AoiOptError
 
-from .base import QUICK_DQN, Budget, Study, StudyReport, quick_note
+from .base import QUICK_DQN, LearnerBudget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, method
 from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
@@ -41,7 +41,7 @@ _UAV_STYLE = [("black", "-"), ("dimgray", "--"), ("navy", "-."), ("darkred", ":"
 
 
 @dataclass(frozen=True)
-class TrajectoryBudget(Budget):
+class TrajectoryBudget(LearnerBudget):
     """Budget of ``trajectories`` (default: the paper's 100 000 training episodes)."""
 
     preset: str = "small"
@@ -49,11 +49,8 @@ class TrajectoryBudget(Budget):
     horizon: int = 12
     instance_seed: int = 0
     seeds: int = 1
-    episodes: int = 100_000
-    envs: int = 64
     milp_time_limit: float = 3600.0
     methods: tuple[str, ...] = ("milp", "co-marl", "pco-marl", "d-marl", "greedy")
-    dqn: dict = field(default_factory=dict)
 
     QUICK = {"episodes": 5000, "dqn": QUICK_DQN}
 
