@@ -120,13 +120,13 @@ _METHODS = ("lp", "subgradient")
 def power_floors(instance: Instance) -> np.ndarray:
     """Least power term of one service of each cluster at each frame, shape (T, C).
 
-    Entry ``[t - 1, k]`` is ``p_k(t) = (zeta / D) min`` of ``service_power[c, k]`` over the
-    allowed cells c within t moves of some UAV's start (objective unit).
+    Entry ``[t - 1, k]`` is ``p_k(t)``, the least ``service_cost[c, k]`` (``(zeta / D)
+    service_power[c, k]``) over the allowed cells c within t moves of some UAV's start
+    (objective unit).
     """
     s = instance.scenario
     steps = instance.grid.steps_from(instance.start_flat)
-    coef = s.zeta / s.devices
-    power = instance.service_power
+    power = instance.service_cost  # scaling by zeta / D > 0 before the min: the same floats
     finite = steps[np.isfinite(steps)].astype(np.int64)
     levels = int(finite.max()) if finite.size else 0
     # floor[d, k]: least power over cells within d moves, d = 0..levels.
@@ -135,7 +135,7 @@ def power_floors(instance: Instance) -> np.ndarray:
         cells = np.flatnonzero(steps <= d)
         floor[d] = power[cells].min(axis=0)
     t = np.minimum(np.arange(1, s.horizon + 1), levels)
-    return coef * floor[t]
+    return floor[t]
 
 
 def _data(instance: Instance):

@@ -151,6 +151,23 @@ class Instance(VersionedFile):
         return self.service_power_w * channel.power_scale(self.scenario)
 
     @cached_property
+    def service_cost(self) -> np.ndarray:
+        """Power term one service adds to a frame's cost, ``(zeta / D) * service_power``,
+        objective unit, shape (n_cells, C); read-only (shared by the solvers and bounds)."""
+        s = self.scenario
+        cost = self.service_power * (s.zeta / s.devices)
+        cost.setflags(write=False)
+        return cost
+
+    @cached_property
+    def flyable_service_cost(self) -> np.ndarray:
+        """:attr:`service_cost` with ``inf`` on no-fly cells, so that a least cost over cells
+        never picks one; shape (n_cells, C), read-only."""
+        cost = np.where(self.grid.allowed[:, None], self.service_cost, np.inf)
+        cost.setflags(write=False)
+        return cost
+
+    @cached_property
     def bs_gain(self) -> np.ndarray:
         """UAV-BS channel gain from each cell, linear, shape (n_cells,)."""
         return channel.bs_gain(self.scenario, self.grid.centres)

@@ -70,8 +70,7 @@ __all__ = ["trajectory_lagrangian", "trajectory_bound", "lagrangian_potentials"]
 def _data(instance: Instance):
     s = instance.scenario
     grid = instance.grid
-    power = instance.service_power * (s.zeta / s.devices)  # (n_cells, C), objective unit
-    power = np.where(grid.allowed[:, None], power, np.inf)
+    power = instance.flyable_service_cost  # (n_cells, C), objective unit, inf on no-fly cells
     starts, counts = np.unique(instance.start_flat, return_counts=True)
     return s, grid, power, instance.cluster_weights.astype(float), starts, counts
 

@@ -475,7 +475,7 @@ def _objective(instance, lay: _Layout, T, terminal_cost, end_cell_cost, fs) -> n
     s = instance.scenario
     A = s.a_max
     w = instance.cluster_weights
-    power = instance.service_power * (s.zeta / s.devices)  # (n_cells, C): cost of one service
+    power = instance.service_cost  # (n_cells, C): cost of one service
     tq, kq, aq = lay.tq, lay.kq, lay.aq
     c = np.zeros(lay.n_vars)
     c[lay.y_block] = power[lay.cy3, lay.ky3] / T

@@ -132,7 +132,7 @@ def build_p1_model(instance: Instance, max_binaries: int = MAX_BINARIES) -> P1Mo
     for i, c in enumerate(cells):
         adj[i, column[grid.next_cell[c][grid.legal[c]]]] = 1.0
     w = instance.cluster_weights
-    power = instance.service_power[cells] * (s.zeta / s.devices)  # (N, C)
+    power = instance.service_cost[cells]  # (N, C)
 
     l = [cp.Variable((T + 1, N), boolean=True, name=f"l_{u}") for u in range(U)]  # noqa: E741
     k = [cp.Variable((T, C), boolean=True, name=f"k_{u}") for u in range(U)]

@@ -85,14 +85,6 @@ def _age_cap(instance: Instance, size: int, max_states: int) -> int:
     return max(1, min(s.a_max, k))
 
 
-def _service_power(instance: Instance) -> np.ndarray:
-    """Power term of one service (objective units, summed over frames): (n_cells, C), inf on
-    no-fly cells."""
-    s = instance.scenario
-    power = instance.service_power * (s.zeta / s.devices)
-    return np.where(instance.grid.allowed[:, None], power, np.inf)
-
-
 def group_dp(
     instance: Instance,
     group,
@@ -156,7 +148,7 @@ def _service_options(instance: Instance, group: list[int], K: int):
     K), its age cost (inf there), the power per cell and the cluster served per cell; and
     the mixed radix of the age tuples (digit = age - 1)."""
     s, grid = instance.scenario, instance.grid
-    power = _service_power(instance)
+    power = instance.flyable_service_cost  # (n_cells, C), inf on no-fly cells
     w = instance.cluster_weights[group].astype(float)
     g, A = len(group), s.a_max
     digits = np.array(list(itertools.product(range(K), repeat=g)), dtype=np.int64).reshape(K**g, g)
@@ -272,7 +264,7 @@ def periodic_costs(instance: Instance, sizes) -> dict[tuple[int, ...], float]:
     """Periodic surrogate (module docstring) per frame of every group of each size in
     ``sizes`` (each in 1..5), keyed by the sorted group."""
     s = instance.scenario
-    power = _service_power(instance)
+    power = instance.flyable_service_cost  # (n_cells, C), inf on no-fly cells
     w = instance.cluster_weights.astype(float)
     out = {}
     for g in sizes:

@@ -96,8 +96,7 @@ def sequence_costs(
     Sequence index ``j = sum_t k_t C^{L - t}`` (the first frame's cluster most significant).
     """
     s, grid = instance.scenario, instance.grid
-    power = instance.service_power * (s.zeta / s.devices)
-    power = np.where(grid.allowed[:, None], power, np.inf)  # (n_cells, C)
+    power = instance.flyable_service_cost  # (n_cells, C), inf on no-fly cells
     nxt, illegal = grid.next_cell, ~grid.legal
     f = np.where(grid.allowed, np.asarray(start_cost, dtype=float), np.inf)[None, :]
     end = np.zeros(grid.n_cells) if end_cost is None else np.asarray(end_cost, dtype=float)
