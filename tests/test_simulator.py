@@ -6,6 +6,7 @@ import zlib
 
 import numpy as np
 import pytest
+from edge_scenarios import EDGE_SCENARIOS
 from reference_loop import LoopSimulator
 
 from aoi_opt import Scenario, SwarmSimulator, make_instance
@@ -22,10 +23,7 @@ SCENARIOS = {
     "paper": Scenario.preset("paper"),
     # 5 x 5 with a no-fly cell; 2 UAVs, 4 clusters.
     "small-no-fly": Scenario.preset("small"),
-    # A_max cap: small a_max, long horizon; A_0 > 1.
-    "a-max-cap": Scenario.preset("tiny", a_max=3, a_init=2, horizon=40),
-    # Many UAVs on 2 clusters: two UAVs on one cluster in nearly every frame.
-    "duplicate-clusters": Scenario.preset("tiny", uavs=4, horizon=15),
+    **EDGE_SCENARIOS,  # "a-max-cap", "duplicate-clusters"
     # A random non-negative weight per device (zeros included).
     "unequal-weights": Scenario.preset("small", weights=_WEIGHTS.tolist()),
     # Half duplex: D_c = 12, C = 9, last cluster smaller (100 = 9 * 11 + 1).

@@ -8,6 +8,7 @@ import zlib
 import numpy as np
 import pytest
 import torch
+from edge_scenarios import EDGE_SCENARIOS
 
 from aoi_opt import Scenario, SwarmSimulator, make_instance
 from aoi_opt.torch_simulator import TorchSwarmSimulator, TorchSwarmState, usable_device
@@ -24,10 +25,7 @@ SCENARIOS = {
     "paper-u10": Scenario.preset("paper"),
     # The paper's instance at U = 3 (Table II), random start cells.
     "paper-u3-random-start": Scenario.preset("paper", uavs=3, start="random"),
-    # A_max cap reached: small a_max, long horizon, A_0 > 1.
-    "a-max-cap": Scenario.preset("tiny", a_max=3, a_init=2, horizon=40),
-    # 4 UAVs on 2 clusters: two UAVs on one cluster in nearly every frame.
-    "duplicate-clusters": Scenario.preset("tiny", uavs=4, horizon=15),
+    **EDGE_SCENARIOS,  # "a-max-cap", "duplicate-clusters"
     # Unequal weights (zeros included), half duplex (C = 9, last cluster smaller).
     "weights-half-duplex": Scenario.preset("small", weights=_WEIGHTS.tolist(), duplex="half"),
 }
