@@ -147,7 +147,11 @@ def restore_learner(ckpt: dict) -> tuple[DQNLearner, Scheme, Instance]:
     train_cfg = TrainConfig.from_dict(ckpt["train_config"])
     dqn_cfg = DQNConfig.from_dict(ckpt["dqn_config"])
     scheme = make_scheme(
-        ckpt["scheme"], instance, train_cfg.max_joint_actions, hidden_last=dqn_cfg.hidden[-1]
+        ckpt["scheme"],
+        instance,
+        train_cfg.max_joint_actions,
+        hidden_last=dqn_cfg.hidden[-1],
+        reward=dqn_cfg.reward,
     )
     learner = DQNLearner(
         scheme.groups,

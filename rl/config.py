@@ -61,6 +61,9 @@ MAX_ENVS = 10**5
 MAX_JOINT_ACTIONS = 1 << 22
 MAX_N_STEP = 64
 
+#: Per-UAV rewards of the MARL schemes (:class:`rl.schemes.Scheme`).
+REWARDS: tuple[str, ...] = ("paper", "p1")
+
 #: The four learning schemes of the paper (Section III-B), by CLI name.
 SCHEMES: tuple[str, ...] = ("c-rl", "co-marl", "pco-marl", "d-marl")
 
@@ -126,6 +129,12 @@ class DQNConfig(_Config):
     bootstrap_at_horizon: bool = _f(
         True, "bootstrap the last frame's target (time limit, not terminal)"
     )
+    reward: str = _f(
+        "paper",
+        "per-UAV reward of the MARL schemes: 'paper' (eq. Reward: -AoI term - zeta/D_c x own "
+        "powers) or 'p1' (own powers at P1's weight zeta/D: -(P1 stage cost) but for what the "
+        "UAV cannot change)",
+    )
 
     def __post_init__(self):
         widths = as_list(self.hidden, "hidden", "a list of layer widths", RLConfigError)
@@ -154,6 +163,7 @@ class DQNConfig(_Config):
             object.__setattr__(
                 self, name, as_float(getattr(self, name), name, 0.0, 1.0, error=RLConfigError)
             )
+        _choice(self, "reward", REWARDS)
         for name in ("double", "reward_centering", "bootstrap_at_horizon"):
             if not isinstance(getattr(self, name), bool):
                 raise RLConfigError(name, f"must be true or false, got {getattr(self, name)!r}")

@@ -43,6 +43,7 @@ from aoi_opt.geometry import N_MOVES
 from aoi_opt.instance import Instance
 from aoi_opt.simulator import StepResult, SwarmState
 
+from .config import REWARDS
 from .dqn import QNetworks, exploration, legal_action_mask, select_actions
 from .errors import ActionSpaceTooLarge, RLConfigError
 
@@ -69,10 +70,13 @@ class Scheme:
     name = "scheme"
     controlled = 1
 
-    def __init__(self, instance: Instance, seeds: int = 1):
+    def __init__(self, instance: Instance, seeds: int = 1, reward: str = "paper"):
         s = instance.scenario
         if seeds < 1:
             raise RLConfigError("seeds", f"must be an integer >= 1, got {seeds}")
+        if reward not in REWARDS:
+            raise RLConfigError("reward", f"got {reward!r}; allowed: {', '.join(REWARDS)}")
+        self.reward = reward
         self.seeds = int(seeds)
         self.instance = instance
         self.n_uavs = s.uavs
@@ -81,7 +85,9 @@ class Scheme:
         self.a_init = s.a_init
         self.grid_y = s.grid_y
         self.cluster_weights = instance.cluster_weights
-        self.reward_power_coef = s.zeta / s.cluster_size
+        # eq. (Reward) weighs a UAV's own powers by zeta / D_c, C = D / D_c times P1's weight
+        # zeta / D; 'p1' uses P1's, so that r_u = -(P1 stage cost) + the other UAVs' powers.
+        self.reward_power_coef = s.zeta / (s.cluster_size if reward == "paper" else s.devices)
         self.groups = self.n_uavs
         self.raw_dim = 2 + self.n_clusters
         self.n_actions = codec.n_actions(self.n_clusters, self.controlled)
@@ -190,8 +196,11 @@ class Scheme:
 
     # ------------------------------------------------------------------ rewards
     def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
-        """Rewards ``(S G, B)`` of the frame just played (and update any per-learner memory)."""
-        return self.by_seed(out.rewards.T)
+        """Rewards ``(S G, B)`` of the frame just played (and update any per-learner memory):
+        ``-AoI term - reward_power_coef * own powers`` (with 'paper', the simulator's
+        ``rewards``, computed the same way)."""
+        rewards = -out.aoi_term[:, None] - self.reward_power_coef * out.uav_power
+        return self.by_seed(rewards.T)
 
 
 class PCoMARL(Scheme):
@@ -235,8 +244,8 @@ class CoMARL(Scheme):
 
     name = "co-marl"
 
-    def __init__(self, instance: Instance, seeds: int = 1):
-        super().__init__(instance, seeds)
+    def __init__(self, instance: Instance, seeds: int = 1, reward: str = "paper"):
+        super().__init__(instance, seeds, reward)
         self.raw_dim = 2 + self.n_clusters + self.n_uavs
         self.order = np.arange(self.n_uavs)
         rank = np.empty(self.n_uavs, dtype=np.int64)
@@ -330,8 +339,9 @@ class CRL(Scheme):
         max_joint_actions: int = 1 << 18,
         hidden_last: int = 64,
         seeds: int = 1,
+        reward: str = "paper",
     ):
-        super().__init__(instance, seeds)
+        super().__init__(instance, seeds, reward)
         u, c = self.n_uavs, self.n_clusters
         joint = codec.n_actions(c, u)
         if joint > max_joint_actions:
@@ -381,9 +391,11 @@ def make_scheme(
     max_joint_actions: int = 1 << 18,
     hidden_last: int = 64,
     seeds: int = 1,
+    reward: str = "paper",
 ) -> Scheme:
     """The scheme called ``name`` (``c-rl``, ``co-marl``, ``pco-marl``, ``d-marl``) on ``instance``,
-    for ``seeds`` runs played together (see the module docstring).
+    for ``seeds`` runs played together (see the module docstring), its MARL learners rewarded
+    by ``reward`` (:data:`rl.config.REWARDS`; C-RL's reward is -(P1 stage cost) either way).
 
     Raises
     ------
@@ -395,5 +407,5 @@ def make_scheme(
     if name not in SCHEME_CLASSES:
         raise RLConfigError("scheme", f"got {name!r}; allowed: {', '.join(SCHEME_CLASSES)}")
     if name == "c-rl":
-        return CRL(instance, max_joint_actions, hidden_last, seeds)
-    return SCHEME_CLASSES[name](instance, seeds)
+        return CRL(instance, max_joint_actions, hidden_last, seeds, reward)
+    return SCHEME_CLASSES[name](instance, seeds, reward)

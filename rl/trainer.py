@@ -194,6 +194,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             config.max_joint_actions,
             hidden_last=self.dqn.hidden[-1],
             seeds=n,
+            reward=self.dqn.reward,
         ).to(self.device)
         s = self.scheme
         itemsize = torch.empty((), dtype=s.obs_dtype).element_size()

@@ -2,10 +2,11 @@
 
 For each candidate setting (:data:`CANDIDATES`: the defaults before the study, more gradient
 steps per frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter
-exploration schedule, 3-step returns, four times more steps again), each scheme (Co-, PCo-,
-D-MARL) and each swarm size U on the paper scenario (instance seed 0), the training seeds of one setting are one job, trained together as one
-stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy evaluations every
-``eval_every`` episodes. The report gives:
+exploration schedule, 3-step returns, four times more steps again, the own powers of each
+UAV's reward at P1's weight), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the
+paper scenario (instance seed 0), the training seeds of one setting are one job, trained
+together as one stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy
+evaluations every ``eval_every`` episodes. The report gives:
 
 * learning curves of P1 and of the average AoI against episodes, mean and 95% band over the
   seeds, one panel per (scheme, U), one line per candidate, the paper's AoI marked;
@@ -55,6 +56,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "1/16 double eps 0.25": {"updates_per_frame": 1 / 16, "double": True, "eps_decay": 0.25},
     "1/16 double 3-step": {"updates_per_frame": 1 / 16, "double": True, "n_step": 3},
     "1/4 double": {"updates_per_frame": 1 / 4, "double": True},
+    "1/16 double p1-reward": {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.

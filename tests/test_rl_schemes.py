@@ -76,8 +76,36 @@ def test_d_marl_estimate_and_reward_follow_own_services_only(inst3):
     assert np.array_equal(scheme.estimate[0, 0], est0)  # cluster 1 served by others: not known
     expected = -(est0 @ inst3.cluster_weights) - s.zeta / s.cluster_size * out.uav_power[0, 0]
     assert rewards[0, 0] == pytest.approx(expected)
+    p1 = make_scheme("d-marl", inst3, reward="p1")  # its own powers at P1's weight zeta / D
+    p1.reset(1)
+    expected = -(est0 @ inst3.cluster_weights) - s.zeta / s.devices * out.uav_power[0, 0]
+    assert p1.feedback(out, clusters)[0, 0] == pytest.approx(expected)
     raw = scheme.observe(out.state)
     assert raw[0, 0, 2:].tolist() == est0.tolist()
+
+
+@pytest.mark.parametrize("name", ["co-marl", "pco-marl"])
+def test_rewards_paper_is_eq_reward_and_p1_differs_from_the_stage_cost_by_others_powers(
+    name, inst3
+):
+    sim = SwarmSimulator(inst3)
+    s = inst3.scenario
+    state = sim.reset(2)
+    clusters = np.array([[0, 1, 1], [2, 2, 3]])
+    out = sim.step(state, np.full((2, 3), HOVER), clusters)
+    by_reward = {}
+    for reward in ("paper", "p1"):
+        scheme = make_scheme(name, inst3, reward=reward)
+        scheme.reset(2)
+        by_reward[reward] = scheme.feedback(out, clusters)  # (U, B)
+    assert np.array_equal(by_reward["paper"], out.rewards.T)  # eq. (Reward), bit for bit
+    others = s.zeta / s.devices * (out.uav_power.sum(axis=1)[None] - out.uav_power.T)
+    # Each UAV's p1 reward is -(P1 stage cost) but for the other UAVs' powers, which its own
+    # action does not change: its incentives are P1's.
+    np.testing.assert_allclose(by_reward["p1"] - others, -np.broadcast_to(out.cost, (3, 2)))
+    assert not np.allclose(by_reward["p1"], by_reward["paper"])
+    with pytest.raises(RLConfigError, match="reward"):
+        make_scheme(name, inst3, reward="team")
 
 
 def test_pco_marl_sees_the_true_aoi(inst3):
