@@ -5,9 +5,10 @@ set them (the trainer filled them in when the cell ran, :func:`rl.config.budget_
 the ``learner-settings`` candidate of the defaults of that time was called ``defaults``. Cells
 now write those settings out (:func:`studies.base.learner_cell_params`), so such a record
 matches no cell. This fills in the values the record was trained with, by the rule in force
-when it was made (at least 1/64 gradient step per frame), renames the candidate ``defaults``
-to ``1/64`` (the same settings, :data:`studies.learner_settings.CANDIDATES`), and moves the
-record to the file of its new key, noting the old file in ``rekeyed_from``. Nothing else in
+when it was made (at least 1/64 gradient step per frame), adds the settings introduced since
+with the value that reproduces the behaviour before them (``reward`` 'paper'), renames the
+candidate ``defaults`` to ``1/64`` (the same settings, :data:`studies.learner_settings.
+CANDIDATES`), and moves the record to the file of its new key, noting the old file in ``rekeyed_from``. Nothing else in
 the record changes: it is the result the cell with the written-out settings gives, since the
 trainer keeps a setting given explicitly.
 
@@ -36,6 +37,10 @@ _SHORT_RUN_STEPS = 10_000
 _MAX_LEARNING_STARTS = 2_000
 _MIN_BATCHES, _MAX_ENVS = 25, 64
 
+#: DQN settings added after records were made, with the value that gives the behaviour from
+#: before they existed (a record without the field was trained so).
+_ADDED_SETTINGS = {"reward": "paper"}
+
 #: Renamed ``learner-settings`` candidates: old name -> (new name, old and new key prefix).
 _RENAMED_CANDIDATES = {"defaults": ("1/64", "defaults/", "1-64/")}
 
@@ -62,6 +67,7 @@ def rekeyed(record: dict[str, Any]) -> dict[str, Any] | None:
         all(dqn.get(n) is not None for n in names)
         and "envs" in train
         and (candidate not in _RENAMED_CANDIDATES)
+        and all(n in dqn for n in _ADDED_SETTINGS)
     ):
         return None
     spec = params["instance"]
@@ -72,6 +78,7 @@ def rekeyed(record: dict[str, Any]) -> dict[str, Any] | None:
     for name in names:
         if params["dqn"].get(name) is None:
             params["dqn"][name] = legacy[name]
+    params["dqn"] = {**_ADDED_SETTINGS, **params["dqn"]}
     key = record["key"]
     if candidate in _RENAMED_CANDIDATES:
         new, old_prefix, new_prefix = _RENAMED_CANDIDATES[candidate]
@@ -85,7 +92,7 @@ def rekeyed(record: dict[str, Any]) -> dict[str, Any] | None:
         "key": cell.key,
         "params": cell.params,
         "digest": cell.digest,
-        "rekeyed_from": old_cell.filename,
+        "rekeyed_from": record.get("rekeyed_from", old_cell.filename),
     }
 
 

@@ -88,6 +88,7 @@ def test_legacy_records_move_to_their_written_out_keys(tmp_path):
     current, legacy_of = cells["1-16_double/pco-marl/U3/s0"], cells["1-64/pco-marl/U3/s0"]
     params = legacy_of.params
     params["dqn"].update(updates_per_frame=None, learning_starts=None, double=False)
+    del params["dqn"]["reward"]  # a setting added since
     params["tags"]["candidate"] = "defaults"
     legacy = {"study": study.name, "key": "defaults/pco-marl/U3/s0", "task": "learner"}
     for rec, name in ((legacy | {"params": params}, "old.json"),
