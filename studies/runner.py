@@ -296,9 +296,10 @@ class _Worker:
             env=env,
             text=True,
             bufsize=1,
-            # Its own session: a terminal's Ctrl-C reaches the driver only, which passes it on
-            # once to each busy worker (studies.stopping).
-            start_new_session=True,
+            # Its own process group (in the driver's session, so that the driver's scheduling
+            # group and priority still hold for it): a terminal's Ctrl-C reaches the driver
+            # only, which passes it on once to each busy worker (studies.stopping).
+            **({"preexec_fn": os.setpgrp} if os.name == "posix" else {}),
         )
         self.job: list[Cell] | None = None
         self.paths: list[Path] = []

@@ -1,6 +1,6 @@
 """Stopping a study gracefully: Ctrl-C or SIGTERM to the driver reaches every busy worker once.
 
-The workers of :class:`studies.runner.LocalExecutor` run in sessions of their own, so a
+The workers of :class:`studies.runner.LocalExecutor` run in process groups of their own, so a
 terminal's Ctrl-C (sent to the whole foreground process group) reaches only the driver, and
 the driver decides what each worker is told: on the first Ctrl-C or SIGTERM it sends SIGTERM to
 every busy worker, whose training run then stops after its running batch of episodes and

@@ -143,6 +143,10 @@ def test_a_stopped_driver_loses_no_finished_cell_and_leaves_nothing_running(tmp_
         _wait_until(lambda: len(list((tmp_path / "pids").iterdir())) == 2)
         spawned = _children(driver.pid)
         assert len(spawned) >= 1  # the worker, running the hanging cell
+        # Its own process group (Ctrl-C reaches the driver only), the driver's session (so the
+        # driver's scheduling group holds for it).
+        assert all(os.getsid(p) == os.getsid(driver.pid) for p in spawned)
+        assert all(os.getpgid(p) not in (os.getpgid(driver.pid), 0) for p in spawned)
         if stop == "kill -9":
             driver.send_signal(signal.SIGKILL)
             assert driver.wait() == -signal.SIGKILL
