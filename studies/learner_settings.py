@@ -57,6 +57,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "1/16 double 3-step": {"updates_per_frame": 1 / 16, "double": True, "n_step": 3},
     "1/4 double": {"updates_per_frame": 1 / 4, "double": True},
     "1/16 double p1-reward": {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"},
+    "1/64 double p1-reward": {"updates_per_frame": 1 / 64, "double": True, "reward": "p1"},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
