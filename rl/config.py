@@ -6,6 +6,13 @@ choice, made to learn well on the batched trainer and written down here:
 
 * ``replay_size`` 100 000 frames per learner, ``batch_size`` 128, Double DQN targets
   (``double``);
+* ``reward`` 'p1': each UAV's own service powers weighed as P1 weighs them (zeta / D), not as
+  eq. (Reward) does (zeta / D_c, C times more: 12 on the paper scenario; ``reward='paper'``
+  gives the paper's reward back). Each UAV's reward is then -(P1 stage cost) up to the other
+  UAVs' powers, which its action does not change, so the learners optimise P1 itself. With the
+  paper's reward no setting of the ``learner-settings`` study brought Co- or PCo-MARL at U = 3
+  below average AoI 2.9 (P1 3.1-3.4, 100 000 episodes included); with 'p1' both reach AoI
+  2.48-2.49 and P1 within 2.7% of the best certified plan at 20 000 episodes;
 * settings that follow the budget (:func:`budget_defaults`, where left at None): at the
   paper's budget of 100 000 episodes (6 million frames) B = 64 parallel episodes,
   ``updates_per_frame`` 1/16 (four gradient steps per batched frame on 128 transitions per
@@ -130,7 +137,7 @@ class DQNConfig(_Config):
         True, "bootstrap the last frame's target (time limit, not terminal)"
     )
     reward: str = _f(
-        "paper",
+        "p1",
         "per-UAV reward of the MARL schemes: 'paper' (eq. Reward: -AoI term - zeta/D_c x own "
         "powers) or 'p1' (own powers at P1's weight zeta/D: -(P1 stage cost) but for what the "
         "UAV cannot change)",

@@ -85,10 +85,11 @@ class StudyOptions:
 #: DQN settings of ``--quick`` learners. The defaults (rl/config.py) take 1/16 gradient step
 #: per frame at the paper's 6 M-frame budget; a few thousand episodes need more steps per frame
 #: and an earlier start to learn at all (the settings of tests/test_rl_quality.py). They keep
-#: the plain DQN targets (``double`` False) and the paper's rate with which the quick figures
-#: were measured: Double DQN, now the default, was chosen at the paper's scale
+#: the paper's reward, the plain DQN targets (``double`` False) and the paper's rate with which
+#: the quick figures were measured: Double DQN, now the default, was chosen at the paper's scale
 #: (``learner-settings``), and the short-run rate 1e-3 on runs of 400 episodes.
 QUICK_DQN: dict[str, Any] = {
+    "reward": "paper",
     "double": False,
     "lr": 1e-4,
     "learning_starts": 500,

@@ -43,19 +43,40 @@ from .tasks import instance_spec
 __all__ = ["CANDIDATES", "PAPER_AOI", "SettingsBudget", "LearnerSettings", "STUDIES", "is_defaults"]
 
 #: Candidate DQN settings: name -> :class:`rl.config.DQNConfig` fields changed from the defaults.
-#: Each names every setting it stands for (``double`` and the steps per frame too), so that a
-#: candidate keeps its meaning when a default changes. ``1/64`` is the defaults before this
-#: study (1/64 gradient step per frame at the paper's budget, no Double DQN); ``1/16 double``
-#: is what the study made the defaults (:data:`rl.config.MIN_UPDATES_PER_FRAME`, ``double``).
+#: Each names every setting it stands for (``double``, the steps per frame and the reward too),
+#: so that a candidate keeps its meaning when a default changes. ``1/64`` is the defaults before
+#: this study (1/64 gradient step per frame at the paper's budget, no Double DQN, the paper's
+#: reward); ``1/16 double p1-reward`` is what the study made the defaults
+#: (:data:`rl.config.MIN_UPDATES_PER_FRAME`, ``double``, ``reward`` 'p1').
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "1/64": {"updates_per_frame": 1 / 64, "double": False},
-    "1/16": {"updates_per_frame": 1 / 16, "double": False},
-    "1/16 double": {"updates_per_frame": 1 / 16, "double": True},
-    "1/16 double huber": {"updates_per_frame": 1 / 16, "double": True, "loss": "huber"},
-    "batch 512 double": {"batch_size": 512, "double": True, "updates_per_frame": 1 / 64},
-    "1/16 double eps 0.25": {"updates_per_frame": 1 / 16, "double": True, "eps_decay": 0.25},
-    "1/16 double 3-step": {"updates_per_frame": 1 / 16, "double": True, "n_step": 3},
-    "1/4 double": {"updates_per_frame": 1 / 4, "double": True},
+    "1/64": {"updates_per_frame": 1 / 64, "double": False, "reward": "paper"},
+    "1/16": {"updates_per_frame": 1 / 16, "double": False, "reward": "paper"},
+    "1/16 double": {"updates_per_frame": 1 / 16, "double": True, "reward": "paper"},
+    "1/16 double huber": {
+        "updates_per_frame": 1 / 16,
+        "double": True,
+        "loss": "huber",
+        "reward": "paper",
+    },
+    "batch 512 double": {
+        "batch_size": 512,
+        "double": True,
+        "updates_per_frame": 1 / 64,
+        "reward": "paper",
+    },
+    "1/16 double eps 0.25": {
+        "updates_per_frame": 1 / 16,
+        "double": True,
+        "eps_decay": 0.25,
+        "reward": "paper",
+    },
+    "1/16 double 3-step": {
+        "updates_per_frame": 1 / 16,
+        "double": True,
+        "n_step": 3,
+        "reward": "paper",
+    },
+    "1/4 double": {"updates_per_frame": 1 / 4, "double": True, "reward": "paper"},
     "1/16 double p1-reward": {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"},
     "1/64 double p1-reward": {"updates_per_frame": 1 / 64, "double": True, "reward": "p1"},
 }

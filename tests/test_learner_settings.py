@@ -77,7 +77,7 @@ def test_cells_write_out_the_settings_that_follow_the_budget(monkeypatch):
 
 def test_the_defaults_are_marked_among_the_candidates():
     budget = _paper_budget()
-    assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == ["1/16 double"]
+    assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == ["1/16 double p1-reward"]
 
 
 def test_legacy_records_move_to_their_written_out_keys(tmp_path):
