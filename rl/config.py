@@ -12,7 +12,9 @@ choice, made to learn well on the batched trainer and written down here:
   UAVs' powers, which its action does not change, so the learners optimise P1 itself. With the
   paper's reward no setting of the ``learner-settings`` study brought Co- or PCo-MARL at U = 3
   below average AoI 2.9 (P1 3.1-3.4, 100 000 episodes included); with 'p1' both reach AoI
-  2.48-2.49 and P1 within 2.7% of the best certified plan at 20 000 episodes;
+  2.48-2.49 and P1 within 2.7% of the best certified plan at 20 000 episodes (D-MARL, which
+  sees only its own services, serves more with it: P1 4.25 at U = 10 against 3.43 with the
+  paper's reward, both below the random walk's 6.28);
 * settings that follow the budget (:func:`budget_defaults`, where left at None): at the
   paper's budget of 100 000 episodes (6 million frames) B = 64 parallel episodes,
   ``updates_per_frame`` 1/16 (four gradient steps per batched frame on 128 transitions per
