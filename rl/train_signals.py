@@ -9,24 +9,18 @@ from __future__ import annotations
 
 import signal
 import sys
-import threading
+
+from aoi_opt.stop_signals import install_stop_handler
 
 __all__ = ["install_stop_signals"]
-
-#: The signals that stop a run.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def install_stop_signals(stop: dict):
     """Handle Ctrl-C and SIGTERM: the first asks to stop after the running batch (sets
     ``stop["requested"]``), the second raises KeyboardInterrupt at once. Returns a function
-    that puts the previous handlers back.
-
-    A signal that the process was started with ignored (``nohup`` ignores SIGHUP, a background
-    job of a script SIGINT) stays ignored, as Python itself does. The notice goes to stderr,
+    that puts the previous handlers back (:func:`aoi_opt.stop_signals.install_stop_handler`:
+    a signal the process was started with ignored stays ignored). The notice goes to stderr,
     so that stdout keeps only what the command prints (``--json``)."""
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
 
     def handler(signum, frame):
         if stop["requested"]:
@@ -39,13 +33,4 @@ def install_stop_signals(stop: dict):
             flush=True,
         )
 
-    previous = {}
-    for signum in STOP_SIGNALS:
-        if signal.getsignal(signum) is not signal.SIG_IGN:
-            previous[signum] = signal.signal(signum, handler)
-
-    def restore():
-        for signum, old in previous.items():
-            signal.signal(signum, old)
-
-    return restore
+    return install_stop_handler(handler)

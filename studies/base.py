@@ -111,10 +111,11 @@ def learner_cell_params(
     with: when a default or a budget rule changes, the cells it changes get new keys and run
     again instead of passing an old record off as new.
     """
-    from aoi_opt.scenario import Scenario
     from rl.config import DQNConfig, TrainConfig, budget_defaults
 
-    horizon = Scenario.preset(instance["preset"], **instance.get("overrides", {})).horizon
+    from .tasks import spec_scenario
+
+    horizon = spec_scenario(instance).horizon
     config, dqn = budget_defaults(
         TrainConfig(**train), DQNConfig.from_dict(dict(changes or {})), horizon
     )

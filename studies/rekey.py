@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from aoi_opt.io import write_json_atomic
-from aoi_opt.scenario import Scenario
 
 from .cells import Cell
+from .tasks import spec_scenario
 
 __all__ = ["legacy_budget_settings", "rekeyed", "rekey_folder"]
 
@@ -71,7 +71,7 @@ def rekeyed(record: dict[str, Any]) -> dict[str, Any] | None:
     ):
         return None
     spec = params["instance"]
-    horizon = Scenario.preset(spec["preset"], **spec.get("overrides", {})).horizon
+    horizon = spec_scenario(spec).horizon
     legacy = legacy_budget_settings(int(train["episodes"]), int(horizon))
     params = json.loads(json.dumps(params))
     params["train"] = {"envs": legacy["envs"], **params["train"]}

@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import os
 import signal
-import threading
 import time
 from collections.abc import Callable, Iterable
 from contextlib import contextmanager
+
+from aoi_opt.stop_signals import install_stop_handler
 
 __all__ = ["StopRequest"]
 
@@ -64,17 +65,11 @@ class StopRequest:
 
     @contextmanager
     def installed(self):
-        """Handle SIGINT and SIGTERM inside the block (main thread only; a signal the process
-        was started with ignored stays ignored), then put the previous handlers back."""
-        if threading.current_thread() is not threading.main_thread():
-            yield self
-            return
-        previous = {}
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            if signal.getsignal(signum) is not signal.SIG_IGN:
-                previous[signum] = signal.signal(signum, self._handle)
+        """Handle SIGINT and SIGTERM inside the block
+        (:func:`aoi_opt.stop_signals.install_stop_handler`), then put the previous handlers
+        back."""
+        restore = install_stop_handler(self._handle)
         try:
             yield self
         finally:
-            for signum, old in previous.items():
-                signal.signal(signum, old)
+            restore()

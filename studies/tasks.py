@@ -46,6 +46,7 @@ __all__ = [
     "TASKS",
     "RESULT_FIELDS",
     "instance_spec",
+    "spec_scenario",
     "build_instance",
     "policy_task",
     "learner_task",
@@ -64,10 +65,14 @@ def instance_spec(preset: str = "small", seed: int = 0, **overrides: Any) -> dic
     return {"preset": preset, "overrides": dict(overrides), "seed": int(seed)}
 
 
+def spec_scenario(spec: dict[str, Any], **extra_overrides: Any) -> Scenario:
+    """The scenario of an :func:`instance_spec` (``extra_overrides`` applied last)."""
+    return Scenario.preset(spec["preset"], **{**spec.get("overrides", {}), **extra_overrides})
+
+
 def build_instance(spec: dict[str, Any], **extra_overrides: Any) -> Instance:
     """The instance of an :func:`instance_spec` (``extra_overrides`` applied last)."""
-    scenario = Scenario.preset(spec["preset"], **{**spec.get("overrides", {}), **extra_overrides})
-    return make_instance(scenario, seed=int(spec.get("seed", 0)))
+    return make_instance(spec_scenario(spec, **extra_overrides), seed=int(spec.get("seed", 0)))
 
 
 def _about(inst: Instance) -> dict[str, Any]:
