@@ -3,7 +3,7 @@
 For each candidate setting (:data:`CANDIDATES`: the defaults before the study, more gradient
 steps per frame, Double DQN, the Huber loss, a larger batch with fewer steps, a shorter
 exploration schedule, 3-step returns, four times more steps again, the own powers of each
-UAV's reward at P1's weight), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the
+UAV's reward at P1's weight, and with it a larger step size or twice the steps), each scheme (Co-, PCo-, D-MARL) and each swarm size U on the
 paper scenario (instance seed 0), the training seeds of one setting are one job, trained
 together as one stack of networks (:func:`studies.tasks.learner_seeds_task`), with greedy
 evaluations every ``eval_every`` episodes. The report gives:
@@ -79,6 +79,15 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "1/4 double": {"updates_per_frame": 1 / 4, "double": True, "reward": "paper"},
     "1/16 double p1-reward": {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"},
     "1/64 double p1-reward": {"updates_per_frame": 1 / 64, "double": True, "reward": "p1"},
+    # Probes past the defaults at U = 10, where their P1 is still falling at 20 000 episodes:
+    # three times the step size, or twice the gradient steps.
+    "1/16 double p1-reward lr 3e-4": {
+        "updates_per_frame": 1 / 16,
+        "double": True,
+        "reward": "p1",
+        "lr": 3e-4,
+    },
+    "1/8 double p1-reward": {"updates_per_frame": 1 / 8, "double": True, "reward": "p1"},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
