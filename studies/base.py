@@ -188,18 +188,26 @@ class LearnerBudget(Budget):
         Parallel environments of each training run.
     dqn : dict
         :class:`rl.config.DQNConfig` fields to change; empty means the documented defaults.
+    eval_every : int
+        Episodes between greedy evaluations of each learner during training, recorded as its
+        cell's learning curve (``curve.eval_*``), so that a figure's record shows whether its
+        learners had converged; 0 (the default): none, only the final score.
     """
 
     episodes: int = 100_000
     envs: int = 64
     dqn: dict = field(default_factory=dict)
+    eval_every: int = 0
 
     def learner_params(self, instance: dict[str, Any]) -> dict[str, Any]:
         """Cell parameters of a learner under this budget on ``instance`` (an instance spec):
         its training run and DQN settings, written out (:func:`learner_cell_params`)."""
-        return learner_cell_params(
-            {"episodes": self.episodes, "envs": self.envs}, self.dqn, instance
-        )
+        train: dict[str, Any] = {"episodes": self.episodes, "envs": self.envs}
+        if self.eval_every:  # only then in the key: budgets without evaluations keep theirs
+            # One episode per evaluation, as the final score: the greedy policy is
+            # deterministic on these instances.
+            train.update(eval_every=self.eval_every, eval_episodes=1)
+        return learner_cell_params(train, self.dqn, instance)
 
     def validate(self) -> None:
         """:meth:`Budget.validate`, then ``episodes``, ``envs`` and ``dqn`` against
@@ -212,7 +220,7 @@ class LearnerBudget(Budget):
         except AoiOptError as exc:
             raise AoiOptError(f"budget dqn: {exc}") from None
         try:
-            TrainConfig(episodes=self.episodes, envs=self.envs)
+            TrainConfig(episodes=self.episodes, envs=self.envs, eval_every=self.eval_every)
         except AoiOptError as exc:
             raise AoiOptError(f"budget: {exc}") from None
 

@@ -213,6 +213,16 @@ class _Sweep(Study):
         ):
             files += self._figure(points, budget, out_dir, quick, metric, stem, ylabel)
         table, md_tables = self._tables(points, budget)
+        converged = convergence_table(points, budget.methods, self.row_tags, self._order(budget))
+        if converged is not None:
+            md_tables += [
+                "",
+                f"Convergence: each learner's P1 at its last two greedy evaluations (every"
+                f" {budget.eval_every} episodes during training), mean over seeds, and the"
+                " change between them:",
+                "",
+                converged,
+            ]
         md = [
             f"## Average AoI against {self.x_label}",
             "",
@@ -372,11 +382,42 @@ def _collect(records, x_name: str) -> dict:
         tags = rec["params"].get("tags", {})
         key = _setting_key(tags, x_name)
         settings.add(key)
+        result = rec.get("result") or {}
         for field_name in ("average_aoi", "objective", "bound", "bound_aoi"):
-            v = (rec.get("result") or {}).get(field_name)
+            v = result.get(field_name)
             if v is not None:
                 values[(key, rec["params"]["method"], field_name)].append(float(v))
+        evals = (result.get("curve") or {}).get("eval_objective") or []
+        if len(evals) >= 2:  # a learner evaluated during training: its last two evaluations
+            for field_name, v in (("eval_before_last", evals[-2]), ("eval_last", evals[-1])):
+                values[(key, rec["params"]["method"], field_name)].append(float(v))
     return {"values": dict(values), "settings": settings, "x_name": x_name}
+
+
+def convergence_table(points, methods, row_tags, order) -> str | None:
+    """Markdown table of the learners' P1 at their last two greedy evaluations (means over
+    seeds) and the relative change between them, or None where no learner was evaluated
+    during training (``eval_every`` 0). A change near 0 says the learner had converged at
+    this budget; a clear fall says more episodes would still pay."""
+    learners = [m for m in methods if METHODS[m].kind == "learner"]
+    rows = []
+    for key in sorted(points["settings"], key=order):
+        row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
+        seen = False
+        for name in learners:
+            before = points["values"].get((key, name, "eval_before_last"), [])
+            last = points["values"].get((key, name, "eval_last"), [])
+            if not last:
+                row.append("n/a")
+                continue
+            seen = True
+            b, a = float(np.mean(before)), float(np.mean(last))
+            row.append(f"{b:.4g} -> {a:.4g} ({100 * (a - b) / b:+.1f}%)")
+        if seen:
+            rows.append(row)
+    if not rows:
+        return None
+    return markdown_table([*row_tags, *[METHODS[m].label for m in learners]], rows)
 
 
 def _setting_key(tags: dict, x_name: str) -> tuple:

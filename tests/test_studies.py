@@ -344,3 +344,28 @@ def test_sweep_draws_the_certified_band_on_p1(tmp_path):
     low, high = (float(v) for v in cell.strip("[]").split(","))
     assert low <= high
     assert (tmp_path / "fig-uavs-p1.png").exists()
+
+
+def test_sweep_records_learner_evaluations_and_reports_convergence(tmp_path):
+    # eval_every puts greedy evaluations into each learner cell's key and record, and the
+    # report compares each learner's last two of them.
+    budget = (("preset", "tiny"), ("uavs", [2]), ("methods", ["pco-marl", "random-walk"]),
+              ("episodes", 64), ("envs", 16), ("eval_every", 32), ("eval_episodes", 2))  # fmt: skip
+    options = StudyOptions(quick=True, seeds=1, budget=budget)
+    plain = get_study("fig-uavs").cells(
+        get_study("fig-uavs").budget_class.resolve(StudyOptions(quick=True, seeds=1))
+    )
+    assert all("eval_every" not in c.params.get("train", {}) for c in plain)
+    outcome = run_study("fig-uavs", options, tmp_path, jobs=1, progress=False,
+                        log=lambda s: None)  # fmt: skip
+    assert not outcome.summary.failed, outcome.summary.failed
+    records = [json.loads(p.read_text()) for p in (tmp_path / "cells").glob("*.json")]
+    learner = next(r for r in records if r["params"]["method"] == "pco-marl")
+    assert learner["params"]["train"]["eval_every"] == 32
+    curve = learner["result"]["curve"]
+    assert curve["eval_episodes"] == [32, 64]
+    assert curve["eval_objective"][-1] == pytest.approx(learner["result"]["objective"])
+    md = outcome.report.markdown
+    assert "Convergence: each learner's P1 at its last two greedy evaluations (every 32" in md
+    before, last = curve["eval_objective"]
+    assert f"{before:.4g} -> {last:.4g} ({100 * (last - before) / before:+.1f}%)" in md
