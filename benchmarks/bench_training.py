@@ -31,6 +31,14 @@ It prints three tables, each from measurements of this run only:
     the wall time of the compiled learner's first block, compiling included (torch caches
     compiled code on disk, so a second run of the benchmark compiles faster).
 
+(e) **Denormals flushed** (``TrainConfig.flush_denormals``, on by default, :mod:`rl.denormals`)
+    against not flushed: two copies of one warmed-up trainer play the same number of
+    batches, each under its own setting from the end of the warm-up, in interleaved blocks
+    (same frames, same gradient steps of the same networks;
+    the copies' numbers drift apart where a denormal was flushed), process CPU s per batch,
+    one thread (the flag is per thread: worker threads keep the one they started with).
+
+Every table runs with denormals flushed, as training does, except where (b) and (e) say.
 Timing starts after the replay holds ``learning_starts`` frames; each rate is the best of
 the repeats. Run it on a quiet machine: two heavy processes halve each other's speed.
 """
@@ -50,6 +58,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aoi_opt import Scenario, make_instance
 from rl.config import DQNConfig, TrainConfig
+from rl.denormals import denormals_flushed, flush_denormals_for_new_threads
 from rl.trainer import Trainer
 
 SCHEMES = ("co-marl", "pco-marl", "d-marl")
@@ -244,10 +253,19 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False) -> No
     ref = ReferenceTrainer(instance, "pco-marl", dqn, seed=0, total_frames=100_000 * s.horizon)
     ref.train_frames(dqn.batch_size)
     slow = max(ref.train_frames(reference_frames) for _ in range(2))
-    head = f"{'this trainer frames/s':>22} {'reference frames/s':>19} {'same-work ratio':>16}"
+    with denormals_flushed(False):  # the reference as the authors run it (this thread's flag)
+        slow_unflushed = max(ref.train_frames(reference_frames) for _ in range(2))
+    head = (
+        f"{'this trainer frames/s':>22} {'reference frames/s':>19} {'same-work ratio':>16}"
+        f" {'reference unflushed':>20} {'ratio to it':>12}"
+    )
     print(head)
     print("-" * len(head))
-    print(f"{fast:>22,.0f} {slow:>19,.0f} {fast / slow:>16.1f}", flush=True)
+    print(
+        f"{fast:>22,.0f} {slow:>19,.0f} {fast / slow:>16.1f} {slow_unflushed:>20,.0f}"
+        f" {fast / slow_unflushed:>12.1f}",
+        flush=True,
+    )
 
 
 def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=False) -> None:
@@ -324,19 +342,64 @@ def table_compiled_step(rounds: int) -> None:
         )
 
 
+def _batch_cpu_s(trainer: Trainer, batches: int) -> float:
+    """Process CPU seconds per batch of ``batches`` training batches of ``trainer``."""
+    start = time.process_time()
+    for _ in range(batches):
+        trainer.play_batch(trainer.config.envs)
+    return (time.process_time() - start) / batches
+
+
+def table_denormals(rounds: int, batches: int, warm: int) -> None:
+    """(e) Denormals flushed against not: two copies of one warmed-up trainer, the same
+    number of batches in interleaved blocks, one thread."""
+    print("\n(e) Denormals flushed against not (one thread, CPU s per batch of 64 episodes)")
+    head = f"{'setting':<34} {'flushed best':>12} {'unflushed best':>14} {'speed-up':>9}"
+    print(head)
+    print("-" * len(head))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    paper10 = make_instance(Scenario.preset("paper", uavs=10), seed=0)
+    authors = DQNConfig(hidden=(256, 256), batch_size=32, updates_per_frame=1.0,
+                        target_update="soft", tau=1e-3, learning_starts=32, double=False)  # fmt: skip
+    cases = [
+        ("authors' setting, pco-marl", authors_setting(), "pco-marl", authors),
+        ("paper U = 10, co-marl, defaults", paper10, "co-marl", DQNConfig()),
+        ("paper U = 10, pco-marl, defaults", paper10, "pco-marl", DQNConfig()),
+    ]
+    for name, instance, scheme, dqn in cases:
+        flushed = paper_trainer(instance, scheme, dqn)
+        _warm(flushed)
+        unflushed = copy.deepcopy(flushed)
+        unflushed.config = unflushed.config.replace(flush_denormals=False)
+        # Each copy under its own setting for a while: denormals build up only after Adam's
+        # moments of idle weights have decayed for hundreds of steps.
+        _batch_cpu_s(flushed, warm)
+        _batch_cpu_s(unflushed, warm)
+        on, off = [], []
+        for _ in range(rounds):
+            on.append(_batch_cpu_s(flushed, batches))
+            off.append(_batch_cpu_s(unflushed, batches))
+        print(
+            f"{name:<34} {min(on):>12.3f} {min(off):>14.3f} {min(off) / min(on):>8.2f}x", flush=True
+        )
+    torch.set_num_threads(threads)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short budgets (smoke run)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     parser.add_argument("--seconds", type=float, default=None, help="timing spell per setting")
     parser.add_argument(
-        "--tables", default="abcd", help="which tables to print, e.g. 'a' or 'bd' (default: abcd)"
+        "--tables", default="abcde", help="which tables to print, e.g. 'a' or 'bd' (default: abcde)"
     )
     parser.add_argument(
         "--compile", action="store_true", help="compile the gradient step (TrainConfig.compile)"
     )
     args = parser.parse_args(argv)
     compile = args.compile
+    flush_denormals_for_new_threads()  # as training does, before torch starts its threads
     torch.set_num_threads(args.threads)
     budget = args.seconds if args.seconds is not None else (2.0 if args.quick else 10.0)
     print(
@@ -351,6 +414,8 @@ def main(argv=None) -> None:
         table_seeds(budget, (0, 1, 2), compile)
     if "d" in args.tables:
         table_compiled_step(3 if args.quick else 15)
+    if "e" in args.tables:
+        table_denormals(1 if args.quick else 3, 1, 2 if args.quick else 6)
 
 
 if __name__ == "__main__":

@@ -139,6 +139,12 @@ def _add_device_arguments(g, docs: dict, d) -> None:
         help=f"{docs['compile']} (default: off; about 15 s to compile, a few %% faster steps)",
     )
     g.add_argument(
+        "--flush-denormals",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help=f"{docs['flush_denormals']} (default: on)",
+    )
+    g.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -217,14 +223,17 @@ def _dqn_from_args(
 
 def run_train(args: argparse.Namespace) -> int:
     """Run ``aoi-opt train``; 0 when the budget is done, 130 when stopped by Ctrl-C."""
+    from .denormals import denormals_flushed
 
-    progress = args.progress if args.progress is not None else sys.stderr.isatty()
-    trainer = _resumed_trainer(args) if args.resume else _new_trainer(args)
-    try:
-        result = trainer.train(progress=progress)
-    except KeyboardInterrupt:  # a Ctrl-C after the training loop (final save, evaluation)
-        print("interrupted", file=sys.stderr)
-        return 130
+    # Flushing from here on, before torch starts its worker threads, which then inherit it.
+    with denormals_flushed(args.flush_denormals is not False):
+        progress = args.progress if args.progress is not None else sys.stderr.isatty()
+        trainer = _resumed_trainer(args) if args.resume else _new_trainer(args)
+        try:
+            result = trainer.train(progress=progress)
+        except KeyboardInterrupt:  # a Ctrl-C after the training loop (final save, evaluation)
+            print("interrupted", file=sys.stderr)
+            return 130
     out_dir = trainer.config.out_dir
     several = len(trainer.seeds) > 1
     runs = [
@@ -296,8 +305,9 @@ def _resumed_trainer(args: argparse.Namespace):
     if not Path(args.out).is_dir():
         raise AoiOptError(f"--out {args.out}: no such run folder to resume")
     overrides = {"threads": args.threads, "device": args.device}
-    if args.compile is not None:
-        overrides["compile"] = args.compile
+    for name in ("compile", "flush_denormals"):
+        if getattr(args, name) is not None:
+            overrides[name] = getattr(args, name)
     if args.episodes is not None:
         overrides["episodes"] = args.episodes
     trainer = Trainer.resume(Path(args.out), **overrides)
@@ -339,6 +349,7 @@ def _new_trainer(args: argparse.Namespace):
         device=args.device,
         max_joint_actions=args.max_joint_actions,
         compile=bool(args.compile),
+        flush_denormals=args.flush_denormals is not False,
     )
     return Trainer(instance, config, dqn, seeds=seeds if len(seeds) > 1 else None)
 

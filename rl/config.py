@@ -201,6 +201,9 @@ class TrainConfig(_Config):
         1 << 18, "largest C-RL joint action space (5C)^U held (2^18: U = 3 at C = 12 fits)"
     )
     compile: bool = _f(False, "compile the gradient step with torch.compile (rl.td_step)")
+    flush_denormals: bool = _f(
+        True, "flush float32 denormals to zero while training (rl.denormals: same learning, faster)"
+    )
 
     def __post_init__(self):
         _choice(self, "scheme", SCHEMES)
@@ -212,8 +215,9 @@ class TrainConfig(_Config):
         _int_at_least(self, "max_joint_actions", 1, MAX_JOINT_ACTIONS)
         for name in ("eval_every", "checkpoint_every", "seed", "eval_seed"):
             _int_at_least(self, name, 0)
-        if not isinstance(self.compile, bool):
-            raise RLConfigError("compile", f"must be true or false, got {self.compile!r}")
+        for name in ("compile", "flush_denormals"):
+            if not isinstance(getattr(self, name), bool):
+                raise RLConfigError(name, f"must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.device, str) or not re.fullmatch(
             r"cpu|cuda(:\d+)?|mps", self.device
         ):

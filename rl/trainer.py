@@ -56,6 +56,7 @@ from aoi_opt.resources import require_memory
 from aoi_opt.simulator import SwarmSimulator
 
 from .config import DQNConfig, TrainConfig, budget_defaults
+from .denormals import denormals_flushed
 from .dqn import DQNLearner
 from .errors import RLConfigError
 from .nstep import NStepWindow
@@ -279,11 +280,16 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
 
     # ------------------------------------------------------------------ one batch
     def play_batch(self, batch: int) -> list[dict]:
-        """Play ``batch`` training episodes of every seed in parallel, learning as they go.
+        """Play ``batch`` training episodes of every seed in parallel, learning as they go
+        (float32 denormals flushed on this thread as ``config.flush_denormals`` says).
 
         Returns, per seed, the episodes' mean average AoI and mean P1 objective and their
         per-episode average AoI.
         """
+        with denormals_flushed(self.config.flush_denormals):
+            return self._play_batch(batch)
+
+    def _play_batch(self, batch: int) -> list[dict]:
         sim, scheme, learner = self.sim, self.scheme, self.learner
         rngs = self._streams
         n_seeds = len(self.runs)

@@ -104,6 +104,21 @@ def test_train_evaluate_and_resume(tmp_path, capsys):
     assert "pco-marl" in table and "P1 objective" in table
 
 
+def test_train_without_flushing_denormals_and_the_flag_restored(tmp_path, capsys):
+    from rl.denormals import flushing_denormals
+
+    before = flushing_denormals()
+    out = tmp_path / "run"
+    assert _run([*TRAIN_ARGS, "--out", str(out), "--no-flush-denormals", "--json"]) == 0
+    assert json.loads((out / "config.json").read_text())["train_config"]["flush_denormals"] is False
+    assert flushing_denormals() is before
+    assert _run([*TRAIN_ARGS, "--out", str(tmp_path / "on"), "--json"]) == 0
+    assert json.loads((tmp_path / "on" / "config.json").read_text())["train_config"][
+        "flush_denormals"
+    ]
+    assert flushing_denormals() is before
+
+
 def test_train_needs_a_scheme_and_commands_are_exported():
     with pytest.raises(AoiOptError, match="--scheme"):
         _run(["train", "--scenario", "tiny", "--no-progress"])

@@ -110,9 +110,10 @@ def test_update_minimises_the_td_loss_of_the_formula(double, loss):
     g, n, in_dim, c = 2, 16, 5, 2
     cfg = DQNConfig(hidden=(8, 8), gamma=0.9, double=double, loss=loss, lr=1e-3)
     learner = DQNLearner(g, in_dim, c, 1, cfg, torch.Generator().manual_seed(0))
+    gen = torch.Generator().manual_seed(1)
     with torch.no_grad():  # make target and online differ so that Double DQN matters
         for p in learner.target.parameters():
-            p.add_(0.3 * torch.randn_like(p))
+            p.add_(0.3 * torch.randn(p.shape, generator=gen))
     batch = _batch(g, n, in_dim, 1, c, seed=3)
     offset = torch.tensor([0.5, -0.25])
     # The target, written out.
