@@ -57,7 +57,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from aoi_opt import Scenario, make_instance
-from rl.config import DQNConfig, TrainConfig
+from rl.config import PAPER_LR, DQNConfig, TrainConfig
 from rl.denormals import denormals_flushed, flush_denormals_for_new_threads
 from rl.trainer import Trainer
 
@@ -240,6 +240,7 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False) -> No
         tau=1e-3,
         learning_starts=32,
         double=False,  # their targets: plain DQN
+        lr=PAPER_LR,  # both trainers the same step size (ours would take it from the budget)
     )
     print(
         f"\n(b) Same work as the authors' trainer: {s.grid_x} x {s.grid_y} grid, D = {s.devices}, "
