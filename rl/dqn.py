@@ -235,6 +235,10 @@ class DQNLearner(QNetworks):
         super().__init__(online.to(device))
         self.target = copy.deepcopy(self.online)
         self.target.requires_grad_(False)
+        # The parameters in their fixed order, once: Module.parameters() walks the module
+        # tree at every call (a twentieth of a small network's step, called three times).
+        self._params = tuple(self.online.parameters())
+        self._target_params = tuple(self.target.parameters())
         self.optimizer = torch.optim.Adam(
             self.online.parameters(), lr=cfg.lr, **_adam_options(self.device)
         )
@@ -265,7 +269,7 @@ class DQNLearner(QNetworks):
         """
         cfg = self.cfg
         grads, q, y, diff = self._td_step(encode)(self.online, self.target, batch, reward_offset)
-        for p, g in zip(self.online.parameters(), grads, strict=True):
+        for p, g in zip(self._params, grads, strict=True):
             p.grad = g
         self._adam_step()
         self.updates += 1
@@ -316,11 +320,9 @@ class DQNLearner(QNetworks):
         cfg = self.cfg
         if cfg.target_update == "hard":
             if self.updates % cfg.target_period == 0:
-                for t, o in zip(self.target.parameters(), self.online.parameters(), strict=True):
-                    t.copy_(o)
-        else:
-            for t, o in zip(self.target.parameters(), self.online.parameters(), strict=True):
-                t.lerp_(o, cfg.tau)
+                torch._foreach_copy_(self._target_params, self._params)
+        else:  # one call for every tensor: the same lerp, without a dispatch per tensor
+            torch._foreach_lerp_(self._target_params, self._params, cfg.tau)
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self, seed: int | None = None) -> dict:
