@@ -42,6 +42,9 @@ from .tasks import instance_spec
 
 __all__ = ["CANDIDATES", "PAPER_AOI", "SettingsBudget", "LearnerSettings", "STUDIES", "is_defaults"]
 
+#: What the study made the defaults: 1/16 step per frame, Double DQN, the P1 reward.
+_P1_DEFAULTS: dict[str, Any] = {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"}
+
 #: Candidate DQN settings: name -> :class:`rl.config.DQNConfig` fields changed from the defaults.
 #: Each names every setting it stands for (``double``, the steps per frame and the reward too),
 #: so that a candidate keeps its meaning when a default changes. ``1/64`` is the defaults before
@@ -77,17 +80,12 @@ CANDIDATES: dict[str, dict[str, Any]] = {
         "reward": "paper",
     },
     "1/4 double": {"updates_per_frame": 1 / 4, "double": True, "reward": "paper"},
-    "1/16 double p1-reward": {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"},
-    "1/64 double p1-reward": {"updates_per_frame": 1 / 64, "double": True, "reward": "p1"},
+    "1/16 double p1-reward": dict(_P1_DEFAULTS),
+    "1/64 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 64},
     # Probes past the defaults at U = 10, where their P1 is still falling at 20 000 episodes:
     # three times the step size, or twice the gradient steps.
-    "1/16 double p1-reward lr 3e-4": {
-        "updates_per_frame": 1 / 16,
-        "double": True,
-        "reward": "p1",
-        "lr": 3e-4,
-    },
-    "1/8 double p1-reward": {"updates_per_frame": 1 / 8, "double": True, "reward": "p1"},
+    "1/16 double p1-reward lr 3e-4": {**_P1_DEFAULTS, "lr": 3e-4},
+    "1/8 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 8},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
