@@ -227,12 +227,10 @@ def authors_setting():
     return make_instance(scenario, seed=0)
 
 
-def table_same_work(budget_s: float, reference_frames: int, compile=False) -> None:
-    from reference_trainer import ReferenceTrainer
-
-    instance = authors_setting()
-    s = instance.scenario
-    dqn = DQNConfig(
+def authors_dqn() -> DQNConfig:
+    """The authors' trainer settings: 256-256, batch 32, one step per UAV network per frame,
+    soft targets at 1e-3, plain DQN targets, the paper's step size."""
+    return DQNConfig(
         hidden=(256, 256),
         batch_size=32,
         updates_per_frame=1.0,
@@ -242,6 +240,14 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False) -> No
         double=False,  # their targets: plain DQN
         lr=PAPER_LR,  # both trainers the same step size (ours would take it from the budget)
     )
+
+
+def table_same_work(budget_s: float, reference_frames: int, compile=False) -> None:
+    from reference_trainer import ReferenceTrainer
+
+    instance = authors_setting()
+    s = instance.scenario
+    dqn = authors_dqn()
     print(
         f"\n(b) Same work as the authors' trainer: {s.grid_x} x {s.grid_y} grid, D = {s.devices}, "
         f"C = {s.n_clusters}, U = {s.uavs}, T = {s.horizon}, A_max = {s.a_max}; PCo-MARL, 256-256, "
@@ -361,10 +367,8 @@ def table_denormals(rounds: int, batches: int, warm: int) -> None:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     paper10 = make_instance(Scenario.preset("paper", uavs=10), seed=0)
-    authors = DQNConfig(hidden=(256, 256), batch_size=32, updates_per_frame=1.0,
-                        target_update="soft", tau=1e-3, learning_starts=32, double=False)  # fmt: skip
     cases = [
-        ("authors' setting, pco-marl", authors_setting(), "pco-marl", authors),
+        ("authors' setting, pco-marl", authors_setting(), "pco-marl", authors_dqn()),
         ("paper U = 10, co-marl, defaults", paper10, "co-marl", DQNConfig()),
         ("paper U = 10, pco-marl, defaults", paper10, "pco-marl", DQNConfig()),
     ]

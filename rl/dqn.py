@@ -239,9 +239,7 @@ class DQNLearner(QNetworks):
         # tree at every call (a twentieth of a small network's step, called three times).
         self._params = tuple(self.online.parameters())
         self._target_params = tuple(self.target.parameters())
-        self.optimizer = torch.optim.Adam(
-            self.online.parameters(), lr=cfg.lr, **_adam_options(self.device)
-        )
+        self.optimizer = torch.optim.Adam(self._params, lr=cfg.lr, **_adam_options(self.device))
         self.updates = 0
 
     def seed_block(self, s: int) -> slice:
