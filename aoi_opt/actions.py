@@ -52,16 +52,21 @@ def encode_joint(actions, n_clusters: int):
     return joint
 
 
-def decode_joint(joint: np.ndarray, n_clusters: int, uavs: int) -> np.ndarray:
-    """Per-UAV actions ``(..., K)`` of joint indices ``joint`` (numpy), the inverse of
-    :func:`encode_joint`."""
+def decode_joint(joint, n_clusters: int, uavs: int):
+    """Per-UAV actions ``(..., K)`` of joint indices ``joint``, the inverse of
+    :func:`encode_joint`: int64, a torch tensor for a tensor, else a numpy array."""
     base = N_MOVES * n_clusters
-    joint = np.asarray(joint, dtype=np.int64)
-    out = np.empty((*joint.shape, uavs), dtype=np.int64)
-    for k in range(uavs - 1, -1, -1):
-        out[..., k] = joint % base
+    is_tensor = hasattr(joint, "unsqueeze")
+    joint = joint.long() if is_tensor else np.asarray(joint, dtype=np.int64)
+    digits = []  # UAV K-1 (least significant) first
+    for _ in range(uavs):
+        digits.append(joint % base)
         joint = joint // base
-    return out
+    if is_tensor:
+        import torch  # reached only with a tensor in hand: torch is imported already
+
+        return torch.stack(digits[::-1], dim=-1)
+    return np.stack(digits[::-1], axis=-1)
 
 
 def action_mask(legal_moves, n_clusters: int):

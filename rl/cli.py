@@ -37,7 +37,7 @@ from aoi_opt.cli import (
 )
 from aoi_opt.errors import AoiOptError
 
-from .config import SCHEMES, DQNConfig, TrainConfig
+from .config import SCHEMES, SIMULATORS, DQNConfig, TrainConfig
 
 __all__ = [
     "add_train_parser",
@@ -123,7 +123,13 @@ def _add_device_arguments(g, docs: dict, d) -> None:
         "--device",
         default=d.device,
         metavar="DEV",
-        help=f"{docs['device']} (default: {d.device}); the simulator stays on the CPU",
+        help=f"{docs['device']} (default: {d.device})",
+    )
+    g.add_argument(
+        "--simulator",
+        choices=SIMULATORS,
+        default=None,
+        help=f"{docs['simulator']} (default: {d.simulator}; both train the same run)",
     )
     g.add_argument(
         "--max-joint-actions",
@@ -305,7 +311,7 @@ def _resumed_trainer(args: argparse.Namespace):
     if not Path(args.out).is_dir():
         raise AoiOptError(f"--out {args.out}: no such run folder to resume")
     overrides = {"threads": args.threads, "device": args.device}
-    for name in ("compile", "flush_denormals"):
+    for name in ("simulator", "compile", "flush_denormals"):
         if getattr(args, name) is not None:
             overrides[name] = getattr(args, name)
     if args.episodes is not None:
@@ -347,6 +353,7 @@ def _new_trainer(args: argparse.Namespace):
         out_dir=out,
         threads=args.threads,
         device=args.device,
+        simulator=args.simulator or TrainConfig().simulator,
         max_joint_actions=args.max_joint_actions,
         compile=bool(args.compile),
         flush_denormals=args.flush_denormals is not False,

@@ -76,6 +76,9 @@ REWARDS: tuple[str, ...] = ("paper", "p1")
 #: The four learning schemes of the paper (Section III-B), by CLI name.
 SCHEMES: tuple[str, ...] = ("c-rl", "co-marl", "pco-marl", "d-marl")
 
+#: Simulators the trainer steps its frames with (:attr:`TrainConfig.simulator`).
+SIMULATORS: tuple[str, ...] = ("auto", "numpy", "torch")
+
 
 def _f(default, doc: str, kind: type | None = None):
     """A documented field; ``kind`` is the value type of a field whose default is None."""
@@ -200,6 +203,11 @@ class TrainConfig(_Config):
     max_joint_actions: int = _f(
         1 << 18, "largest C-RL joint action space (5C)^U held (2^18: U = 3 at C = 12 fits)"
     )
+    simulator: str = _f(
+        "auto",
+        "simulator of the training frames: numpy, torch (on the device: no host round trip per"
+        " frame) or auto (numpy on the CPU, torch on any other device)",
+    )
     compile: bool = _f(False, "compile the gradient step with torch.compile (rl.td_step)")
     flush_denormals: bool = _f(
         True, "flush float32 denormals to zero while training (rl.denormals: same learning, faster)"
@@ -207,6 +215,7 @@ class TrainConfig(_Config):
 
     def __post_init__(self):
         _choice(self, "scheme", SCHEMES)
+        _choice(self, "simulator", SIMULATORS)
         _int_at_least(self, "episodes", 1)
         if self.envs is not None:
             _int_at_least(self, "envs", 1, MAX_ENVS)

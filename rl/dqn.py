@@ -48,15 +48,33 @@ __all__ = [
 ]
 
 
-def random_legal_actions(
-    legal: np.ndarray, n_clusters: int, rng: np.random.Generator
-) -> np.ndarray:
-    """Uniform legal actions ``(G, B)`` for legal moves ``(G, B, K, 5)``: per UAV a uniform legal
-    move and a uniform cluster, combined into the joint index."""
-    keys = np.where(legal, rng.random(legal.shape), -1.0)
-    moves = keys.argmax(axis=-1)  # (G, B, K)
-    clusters = rng.integers(0, n_clusters, size=moves.shape)
+def _legal_tensor(legal, device: torch.device | None = None) -> torch.Tensor:
+    """Legal moves as a bool tensor (a numpy array is wrapped, copied only to another device)."""
+    return torch.as_tensor(legal, dtype=torch.bool, device=device)
+
+
+def _draw_random(rng: np.random.Generator, shape: tuple, n_clusters: int):
+    """The draws of uniform legal actions for legal moves of ``shape`` ``(G, B, K, 5)``: a key
+    per (UAV, move), float64 (the legal move of largest key is taken), and a cluster per UAV."""
+    keys = rng.random(shape)
+    clusters = rng.integers(0, n_clusters, size=shape[:-1])
+    return keys, clusters
+
+
+def _actions_of_draws(legal: torch.Tensor, keys, clusters, n_clusters: int) -> torch.Tensor:
+    """Joint actions ``(G, B)``, int64 on ``legal``'s device: per UAV the legal move of largest
+    key (keys are distinct, hover is always legal) and the drawn cluster."""
+    dev = legal.device
+    moves = torch.where(legal, torch.as_tensor(keys, device=dev), -1.0).argmax(dim=-1)
+    clusters = torch.as_tensor(clusters, device=dev)
     return codec.encode_joint(codec.encode(moves, clusters, n_clusters), n_clusters)
+
+
+def random_legal_actions(legal, n_clusters: int, rng: np.random.Generator) -> torch.Tensor:
+    """Uniform legal actions ``(G, B)`` for legal moves ``(G, B, K, 5)`` (bool tensor or array):
+    per UAV a uniform legal move and a uniform cluster, combined into the joint index."""
+    legal = _legal_tensor(legal)
+    return _actions_of_draws(legal, *_draw_random(rng, tuple(legal.shape), n_clusters), n_clusters)
 
 
 def _rng_blocks(n: int, rngs) -> list[tuple[slice, np.random.Generator]]:
@@ -72,34 +90,44 @@ def _rng_blocks(n: int, rngs) -> list[tuple[slice, np.random.Generator]]:
 
 
 def exploration(
-    legal: np.ndarray, n_clusters: int, eps: float, rngs
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """Which (group, episode) pairs explore, and their uniform legal actions, both ``(G, B)``;
-    None when ``eps == 0`` (no draws are made then). ``rngs``: see :func:`_rng_blocks`."""
+    legal, n_clusters: int, eps: float, rngs
+) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """Which (group, episode) pairs explore, and their uniform legal actions, both ``(G, B)``
+    on ``legal``'s device; None when ``eps == 0`` (no draws are made then).
+
+    The draws come from the numpy generators ``rngs`` (see :func:`_rng_blocks`) and depend on
+    the shape of ``legal`` only, never on its values: they are made on the host and copied to
+    the device once, and combined with the legal moves there, so a learner on a GPU reads
+    nothing back and takes the very actions it would take on the CPU.
+    """
     if eps <= 0.0:
         return None
-    explore = np.empty(legal.shape[:2], dtype=bool)
-    actions = np.empty(legal.shape[:2], dtype=np.int64)
-    for rows, rng in _rng_blocks(legal.shape[0], rngs):
-        explore[rows] = rng.random(legal[rows].shape[:2]) < eps
-        actions[rows] = random_legal_actions(legal[rows], n_clusters, rng)
-    return explore, actions
+    legal = _legal_tensor(legal)
+    g, b = legal.shape[:2]
+    explore = np.empty((g, b), dtype=bool)
+    keys = np.empty(tuple(legal.shape))
+    clusters = np.empty(tuple(legal.shape[:-1]), dtype=np.int64)
+    for rows, rng in _rng_blocks(g, rngs):
+        explore[rows] = rng.random((rows.stop - rows.start, b)) < eps
+        keys[rows], clusters[rows] = _draw_random(rng, keys[rows].shape, n_clusters)
+    actions = _actions_of_draws(legal, keys, clusters, n_clusters)
+    return torch.as_tensor(explore, device=legal.device), actions
 
 
 def select_actions(
     q: torch.Tensor,
-    legal: np.ndarray,
+    legal,
     n_clusters: int,
     eps: float,
     rng,
-) -> np.ndarray:
+) -> torch.Tensor:
     """Masked epsilon-greedy actions.
 
     Parameters
     ----------
     q : Tensor, shape (G, B, A)
         Q-values, ``A = (5C)^K``.
-    legal : ndarray of bool, shape (G, B, K, 5)
+    legal : bool Tensor or ndarray, shape (G, B, K, 5)
         Legal moves of the K UAVs of each action.
     eps : float
         Probability of a uniform random legal action, per (group, episode).
@@ -109,15 +137,15 @@ def select_actions(
 
     Returns
     -------
-    ndarray of int64, shape (G, B)
+    Tensor of int64, shape (G, B), on ``q``'s device
     """
-    legal_t = torch.from_numpy(legal).to(q.device)
-    greedy = mask_illegal(q, legal_t, n_clusters).argmax(dim=-1).cpu().numpy()
+    legal = _legal_tensor(legal, q.device)
+    greedy = mask_illegal(q, legal, n_clusters).argmax(dim=-1)
     drawn = exploration(legal, n_clusters, eps, rng)
     if drawn is None:
         return greedy
     explore, random = drawn
-    return np.where(explore, random, greedy)
+    return torch.where(explore, random, greedy)
 
 
 def _adam_options(device: torch.device) -> dict:

@@ -81,7 +81,7 @@ class LearnedPolicy(BasePolicy):
         _raw, actions = self.scheme.act(self.learner, state, legal, 0.0, None)
         moves, clusters = self.scheme.decode(actions)
         self._clusters = clusters
-        return moves.astype(np.int64), clusters.astype(np.int64)
+        return moves.cpu().numpy(), clusters.cpu().numpy()
 
     def observe(self, result):
         if self._clusters is None:

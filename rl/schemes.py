@@ -26,6 +26,12 @@ and its successors' slots stay -1). :meth:`Scheme.encode` makes the network inpu
 * Co-MARL's chosen actions as one-hot moves (5) and one-hot clusters (C) per UAV slot,
   zeros for a slot not yet chosen.
 
+Every method takes the simulator's states and results as numpy arrays (the numpy simulator)
+or as tensors (:class:`~aoi_opt.torch_simulator.TorchSwarmSimulator`) and computes in torch on
+the scheme's device (:meth:`Scheme.to`): on the CPU a numpy array is wrapped, not copied; on a
+GPU with the torch simulator nothing leaves the device. Actions, rewards and observations
+are tensors.
+
 Seeds trained together. A scheme built with ``seeds=S`` plays S independent training runs
 at once: the simulator holds ``S * B`` episodes, seed-major (episodes ``[s B, (s + 1) B)``
 belong to seed s), and every learner-side array is ``(S * G, B, ...)``, seed-major too, so that
@@ -35,13 +41,13 @@ below is a no-op view.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from aoi_opt import actions as codec
 from aoi_opt.geometry import N_MOVES
 from aoi_opt.instance import Instance
 from aoi_opt.simulator import StepResult, SwarmState
+from aoi_opt.torch_simulator import TorchStepResult
 
 from .config import REWARDS
 from .dqn import QNetworks, exploration, legal_action_mask, select_actions
@@ -84,7 +90,7 @@ class Scheme:
         self.a_max = s.a_max
         self.a_init = s.a_init
         self.grid_y = s.grid_y
-        self.cluster_weights = instance.cluster_weights
+        self.cluster_weights = torch.as_tensor(instance.cluster_weights, dtype=torch.float64)
         # eq. (Reward) weighs a UAV's own powers by zeta / D_c, C = D / D_c times P1's weight
         # zeta / D; 'p1' uses P1's, so that r_u = -(P1 stage cost) + the other UAVs' powers.
         self.reward_power_coef = s.zeta / (s.cluster_size if reward == "paper" else s.devices)
@@ -94,7 +100,6 @@ class Scheme:
         self.batch = 0
         big = max(s.a_max, s.grid_x, s.grid_y, codec.n_actions(s.n_clusters))
         self.obs_dtype = torch.int16 if big < 2**15 else torch.int32
-        self._np_dtype = np.int16 if self.obs_dtype == torch.int16 else np.int32
         sx = 1.0 / (s.grid_x - 1) if s.grid_x > 1 else 0.0
         sy = 1.0 / (s.grid_y - 1) if s.grid_y > 1 else 0.0
         self._scale_cells = (sx, sy)
@@ -102,7 +107,8 @@ class Scheme:
         self.device = torch.device("cpu")
 
     def to(self, device: str | torch.device) -> Scheme:
-        """Make observations and network inputs on ``device`` (that of the learner's networks)."""
+        """Make observations, network inputs, actions and rewards on ``device`` (that of the
+        learner's networks)."""
         self.device = torch.device(device)
         for name, value in vars(self).items():
             if isinstance(value, torch.Tensor):
@@ -145,40 +151,54 @@ class Scheme:
         self.batch = batch
 
     # ------------------------------------------------------------------ observations
-    def _cells_ij(self, state: SwarmState) -> tuple[np.ndarray, np.ndarray]:
-        return state.cells // self.grid_y, state.cells % self.grid_y  # each (B, U)
+    def tensor(self, x) -> torch.Tensor:
+        """``x`` (an array of the numpy simulator, or a tensor) as a tensor on this device."""
+        return torch.as_tensor(x, device=self.device)
 
-    def _ages_seen(self, state: SwarmState) -> np.ndarray:
+    def _cells_ij(self, state: SwarmState) -> tuple[torch.Tensor, torch.Tensor]:
+        cells = self.tensor(state.cells)
+        return cells // self.grid_y, cells % self.grid_y  # each (B, U)
+
+    def _ages_seen(self, state: SwarmState) -> torch.Tensor:
         """AoI vector each learner sees, ``(U, B, C)``."""
-        return np.broadcast_to(state.ages[None], (self.n_uavs, *state.ages.shape))
+        ages = self.tensor(state.ages)
+        return ages[None].expand(self.n_uavs, *ages.shape)
+
+    def _raw(self, batch: int, fill: int | None = None) -> torch.Tensor:
+        """An uninitialised (or ``fill``-ed) raw observation block ``(G, B, R)``."""
+        shape = (self.groups, batch, self.raw_dim)
+        if fill is None:
+            return torch.empty(shape, dtype=self.obs_dtype, device=self.device)
+        return torch.full(shape, fill, dtype=self.obs_dtype, device=self.device)
 
     def observe(self, state: SwarmState) -> torch.Tensor:
         """Raw observations ``(S G, B, R)``: own cell ``(i, j)`` and the AoI vector seen."""
         i, j = self._cells_ij(state)
-        raw = np.empty((self.n_uavs, state.batch, self.raw_dim), dtype=self._np_dtype)
+        raw = self._raw(state.batch)
         raw[:, :, 0] = i.T
         raw[:, :, 1] = j.T
         raw[:, :, 2 : 2 + self.n_clusters] = self._ages_seen(state)
-        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw))).to(self.device)
+        return self.by_seed(raw).contiguous()
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         """Network inputs ``(G, N, in_dim)`` of raw observations ``(G, N, R)``."""
         return raw.to(torch.float32) * self._scale
 
-    def group_legal(self, legal: np.ndarray) -> np.ndarray:
+    def group_legal(self, legal) -> torch.Tensor:
         """Legal moves per learner, ``(S G, B, K, 5)``, from the simulator's ``(S B, U, 5)``."""
-        return self.by_seed(legal.transpose(1, 0, 2)[:, :, None, :])
+        return self.by_seed(self.tensor(legal).permute(1, 0, 2)[:, :, None, :])
 
     # ------------------------------------------------------------------ acting
     def act(
         self,
         learner: QNetworks,
         state: SwarmState,
-        legal: np.ndarray,
+        legal,
         eps: float,
         rng,
-    ) -> tuple[torch.Tensor, np.ndarray]:
-        """Raw observations ``(S G, B, R)`` and masked epsilon-greedy actions ``(S G, B)``.
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Raw observations ``(S G, B, R)`` and masked epsilon-greedy actions ``(S G, B)``
+        (int64), given the simulator's legal moves ``(S B, U, 5)``.
 
         ``rng``: one numpy Generator, or S of them (one per seed); None when ``eps == 0``.
         """
@@ -190,17 +210,17 @@ class Scheme:
         """Raw observation of the state after the last frame (to bootstrap the last target)."""
         return self.observe(state)
 
-    def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Moves and clusters ``(S B, U)`` of actions ``(S G, B)``."""
         return codec.decode(self.from_seed(actions).T, self.n_clusters)
 
     # ------------------------------------------------------------------ rewards
-    def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
-        """Rewards ``(S G, B)`` of the frame just played (and update any per-learner memory):
-        ``-AoI term - reward_power_coef * own powers`` (with 'paper', the simulator's
+    def feedback(self, out: StepResult | TorchStepResult, clusters) -> torch.Tensor:
+        """Rewards ``(S G, B)``, float64, of the frame just played (and update any per-learner
+        memory): ``-AoI term - reward_power_coef * own powers`` (with 'paper', the simulator's
         ``rewards``, computed the same way)."""
-        rewards = -out.aoi_term[:, None] - self.reward_power_coef * out.uav_power
-        return self.by_seed(rewards.T)
+        aoi, power = self.tensor(out.aoi_term), self.tensor(out.uav_power)
+        return self.by_seed((-aoi[:, None] - self.reward_power_coef * power).T)
 
 
 class PCoMARL(Scheme):
@@ -221,20 +241,23 @@ class DMARL(Scheme):
 
     def reset(self, batch: int) -> None:
         super().reset(batch)
-        self.estimate = np.full((batch, self.n_uavs, self.n_clusters), self.a_init, dtype=np.int64)
+        shape = (batch, self.n_uavs, self.n_clusters)
+        self.estimate = torch.full(shape, self.a_init, dtype=torch.int64, device=self.device)
 
-    def _ages_seen(self, state: SwarmState) -> np.ndarray:
+    def _ages_seen(self, state: SwarmState) -> torch.Tensor:
         if self.estimate.shape[0] != state.batch:
             raise ValueError(
                 f"d-marl was reset for {self.estimate.shape[0]} episodes, got {state.batch}"
             )
-        return self.estimate.transpose(1, 0, 2)
+        return self.estimate.permute(1, 0, 2)
 
-    def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
-        own = clusters[:, :, None] == np.arange(self.n_clusters)  # (B, U, C)
-        self.estimate = np.where(own, 1, np.minimum(self.estimate + 1, self.a_max))
-        aoi_hat = self.estimate @ self.cluster_weights  # (S B, U)
-        return self.by_seed((-aoi_hat - self.reward_power_coef * out.uav_power).T)
+    def feedback(self, out, clusters) -> torch.Tensor:
+        clusters = self.tensor(clusters)
+        own = clusters[:, :, None] == torch.arange(self.n_clusters, device=self.device)
+        self.estimate = torch.where(own, 1, torch.clamp_max(self.estimate + 1, self.a_max))
+        aoi_hat = self.estimate.to(torch.float64) @ self.cluster_weights  # (S B, U)
+        power = self.tensor(out.uav_power)
+        return self.by_seed((-aoi_hat - self.reward_power_coef * power).T)
 
 
 class CoMARL(Scheme):
@@ -247,9 +270,9 @@ class CoMARL(Scheme):
     def __init__(self, instance: Instance, seeds: int = 1, reward: str = "paper"):
         super().__init__(instance, seeds, reward)
         self.raw_dim = 2 + self.n_clusters + self.n_uavs
-        self.order = np.arange(self.n_uavs)
-        rank = np.empty(self.n_uavs, dtype=np.int64)
-        rank[self.order] = np.arange(self.n_uavs)
+        self.order = list(range(self.n_uavs))
+        rank = torch.empty(self.n_uavs, dtype=torch.int64)
+        rank[self.order] = torch.arange(self.n_uavs)
         #: ``_precedes[u, v]``: UAV v decides before UAV u.
         self._precedes = rank[None, :] < rank[:, None]
         # Row a + 1 of the table: one-hot move (5) and one-hot cluster (C) of action a;
@@ -270,11 +293,11 @@ class CoMARL(Scheme):
         """Raw observations ``(S G, B, R)`` before any UAV has chosen: every action slot -1."""
         i, j = self._cells_ij(state)
         c = self.n_clusters
-        raw = np.full((self.n_uavs, state.batch, self.raw_dim), -1, dtype=self._np_dtype)
+        raw = self._raw(state.batch, fill=-1)
         raw[:, :, 0] = i.T
         raw[:, :, 1] = j.T
-        raw[:, :, 2 : 2 + c] = state.ages[None]
-        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw))).to(self.device)
+        raw[:, :, 2 : 2 + c] = self._ages_seen(state)
+        return self.by_seed(raw).contiguous()
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         c = self.n_clusters
@@ -300,14 +323,13 @@ class CoMARL(Scheme):
         dev = self.device
         chosen_hot = torch.zeros(sn, b, u_n * width, device=dev)
         legal_g = self.group_legal(legal)  # (S U, B, 1, 5)
-        illegal = ~legal_action_mask(torch.from_numpy(legal_g).to(dev), c)
-        illegal = illegal.view(sn, u_n, b, codec.n_actions(c))
+        illegal = ~legal_action_mask(legal_g, c)
+        illegal = illegal.reshape(sn, u_n, b, codec.n_actions(c))
         drawn = exploration(legal_g, c, eps, rng)
         if drawn is not None:  # on the device: no host round trip per UAV
-            explore, random = (torch.from_numpy(d.reshape(sn, u_n, b)).to(dev) for d in drawn)
+            explore, random = (d.view(sn, u_n, b) for d in drawn)
         chosen = torch.empty((sn, u_n, b), dtype=torch.int64, device=dev)
         for u in self.order:
-            u = int(u)
             x = torch.cat([base[:, u], chosen_hot], dim=2)  # (S, B, in)
             q = learner.q_values_groups(slice(u, None, u_n), x)
             a = q.masked_fill_(illegal[:, u], -torch.inf).argmax(dim=2)
@@ -315,13 +337,11 @@ class CoMARL(Scheme):
                 a = torch.where(explore[:, u], random[:, u], a)
             chosen[:, u] = a
             chosen_hot[:, :, u * width : (u + 1) * width] = self._hot_table[a + 1]
-        actions = chosen.cpu().numpy()
         # Action slots of the stored observations: v's action where v precedes u, else -1.
-        per_episode = actions.transpose(0, 2, 1)[:, None]  # (S, 1, B, U)
-        slots = np.where(self._precedes[None, :, None, :], per_episode, -1)  # (S, U, B, U)
-        slots = slots.reshape(sn * u_n, b, u_n).astype(self._np_dtype)
-        raw[..., 2 + c :] = torch.from_numpy(slots).to(dev)
-        return raw, actions.reshape(sn * u_n, b)
+        per_episode = chosen.permute(0, 2, 1)[:, None]  # (S, 1, B, U)
+        slots = torch.where(self._precedes[None, :, None, :], per_episode, -1)  # (S, U, B, U)
+        raw[..., 2 + c :] = slots.reshape(sn * u_n, b, u_n)
+        return raw, chosen.view(sn * u_n, b)
 
     def final_observation(self, learner, state, legal, eps, rng):
         return self.act(learner, state, legal, eps, rng)[0]
@@ -362,24 +382,24 @@ class CRL(Scheme):
 
     def observe(self, state: SwarmState) -> torch.Tensor:
         i, j = self._cells_ij(state)
-        raw = np.empty((1, state.batch, self.raw_dim), dtype=self._np_dtype)
+        raw = self._raw(state.batch)
         raw[0, :, 0 : 2 * self.n_uavs : 2] = i
         raw[0, :, 1 : 2 * self.n_uavs : 2] = j
-        raw[0, :, 2 * self.n_uavs :] = state.ages
-        return torch.from_numpy(np.ascontiguousarray(self.by_seed(raw))).to(self.device)
+        raw[0, :, 2 * self.n_uavs :] = self.tensor(state.ages)
+        return self.by_seed(raw).contiguous()
 
     def encode(self, raw: torch.Tensor) -> torch.Tensor:
         return raw.to(torch.float32) * self._scale
 
-    def group_legal(self, legal: np.ndarray) -> np.ndarray:
-        return self.by_seed(legal[None])
+    def group_legal(self, legal) -> torch.Tensor:
+        return self.by_seed(self.tensor(legal)[None])
 
-    def decode(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def decode(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         sub = codec.decode_joint(self.from_seed(actions)[0], self.n_clusters, self.n_uavs)
         return codec.decode(sub, self.n_clusters)
 
-    def feedback(self, out: StepResult, clusters: np.ndarray) -> np.ndarray:
-        return self.by_seed(-out.cost[None])
+    def feedback(self, out, clusters) -> torch.Tensor:
+        return self.by_seed(-self.tensor(out.cost)[None])
 
 
 SCHEME_CLASSES = {cls.name: cls for cls in (CRL, CoMARL, PCoMARL, DMARL)}

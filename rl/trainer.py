@@ -6,6 +6,11 @@ into the replay, and ``B * updates_per_frame`` gradient steps are taken (fractio
 carries over). The next frame's actions are chosen before the transition is stored, because
 Co-MARL's next observation contains them.
 
+The frames run where the learner runs (``TrainConfig.simulator``, ``auto``): the numpy
+simulator on the CPU, :class:`~aoi_opt.torch_simulator.TorchSwarmSimulator` on any other device,
+so that a GPU run keeps its states, observations, actions and rewards on the GPU. Both train
+the same run (tested bit for bit on the CPU).
+
 Seeding happens here, once: ``numpy.random.SeedSequence(seed)`` spawns one stream for the
 initial weights (a ``torch.Generator``) and one numpy ``Generator`` for every exploration draw
 and replay sample. Evaluation episodes use their own seed and no training randomness, so the
@@ -54,6 +59,7 @@ from aoi_opt.instance import Instance
 from aoi_opt.policy import PolicyScore, evaluate_policy
 from aoi_opt.resources import require_memory
 from aoi_opt.simulator import SwarmSimulator
+from aoi_opt.torch_simulator import TorchSwarmSimulator, usable_device
 
 from .config import DQNConfig, TrainConfig, budget_defaults
 from .denormals import denormals_flushed
@@ -186,8 +192,8 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         several = len(seeds) > 1
         self.runs = [_SeedRun(self._seed_config(config, x, several), config.envs) for x in seeds]
         self.config = self.runs[0].config if len(seeds) == 1 else config
-        self.sim = SwarmSimulator(instance)
         self.device = _usable_device(config.device)
+        self.sim = _simulator(instance, config.simulator, self.device)
         n = len(seeds)
         self.scheme = make_scheme(
             config.scheme,
@@ -300,13 +306,14 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         state = sim.reset(episodes)
         scheme.reset(episodes)
         raw, actions = scheme.act(learner, state, sim.legal_moves(state), self.epsilon(), rngs)
-        aoi_sum = np.zeros(episodes)
-        cost_sum = np.zeros(episodes)
+        aoi_sum = torch.zeros(episodes, dtype=torch.float64, device=self.device)
+        cost_sum = torch.zeros(episodes, dtype=torch.float64, device=self.device)
+        no_done = torch.zeros(batch, dtype=torch.bool, device=self.device)
         reward_sum = torch.zeros(learner.groups, dtype=torch.float64, device=self.device)
         started = self.reward_mean is not None
         for t in range(horizon):
             moves, clusters = scheme.decode(actions)
-            out = sim.step(state, moves, clusters)
+            out = self._step(state, moves, clusters)
             rewards = scheme.feedback(out, clusters)
             self.frames += batch
             eps = self.epsilon()
@@ -315,22 +322,21 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             else:
                 next_raw = scheme.final_observation(learner, out.state, out.legal, eps, rngs)
                 next_actions = None
-            done = np.zeros(batch, dtype=bool) if bootstrap else out.done[:batch]
-            scaled = torch.from_numpy(np.ascontiguousarray(rewards * scale, dtype=np.float32))
-            scaled = scaled.to(self.device)
+            done = no_done if bootstrap else scheme.tensor(out.done[:batch])
+            scaled = (rewards * scale).to(torch.float32).contiguous()  # (S G, B)
             self._store(
                 raw,
-                torch.from_numpy(actions),
+                actions,
                 scaled,
                 next_raw,
-                torch.from_numpy(np.ascontiguousarray(scheme.group_legal(out.legal))),
-                torch.from_numpy(done),
+                scheme.group_legal(out.legal),
+                done,
                 last=t == horizon - 1,
             )
             reward_sum += scaled.sum(dim=1, dtype=torch.float64)
             self._learn(batch)
-            aoi_sum += out.aoi_term
-            cost_sum += out.cost
+            aoi_sum += scheme.tensor(out.aoi_term)
+            cost_sum += scheme.tensor(out.cost)
             state, raw, actions = out.state, next_raw, next_actions
         if started:  # a batch that began before learning does not move the mean
             self._track_reward((reward_sum / (batch * horizon)).to(torch.float32))
@@ -340,8 +346,8 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             ):
                 run.last_stats = {"loss": loss, "q": q}
             self._last_update = None
-        per_episode = (aoi_sum / horizon).reshape(n_seeds, batch)
-        objective = (cost_sum / horizon).reshape(n_seeds, batch)
+        per_episode = (aoi_sum / horizon).reshape(n_seeds, batch).cpu().numpy()
+        objective = (cost_sum / horizon).reshape(n_seeds, batch).cpu().numpy()
         return [
             {
                 "average_aoi": float(per_episode[i].mean()),
@@ -351,6 +357,13 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             }
             for i, run in enumerate(self.runs)
         ]
+
+    def _step(self, state, moves: torch.Tensor, clusters: torch.Tensor):
+        """One frame of every episode: on the device for the torch simulator (the actions come
+        from masks, so their range check and its host sync are skipped), else on the host."""
+        if isinstance(self.sim, TorchSwarmSimulator):
+            return self.sim.step(state, moves, clusters, check=False)
+        return self.sim.step(state, moves.cpu().numpy(), clusters.cpu().numpy())
 
     def _store(self, obs, action, reward, next_obs, next_legal, done, last: bool) -> None:
         """Write one frame into the replay: as it is (one-step returns), or through the
@@ -514,19 +527,20 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
 
 def _usable_device(name: str) -> torch.device:
     """``torch.device(name)``, refused with a one-line error where this machine lacks it."""
-    device = torch.device(name)
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise RLConfigError(
-                "device", f"{name}: CUDA is not available here (torch {torch.__version__}); use cpu"
-            )
-        if device.index is not None and device.index >= torch.cuda.device_count():
-            raise RLConfigError(
-                "device", f"{name}: this machine has {torch.cuda.device_count()} CUDA device(s)"
-            )
-    if device.type == "mps" and not torch.backends.mps.is_available():
-        raise RLConfigError("device", f"{name}: MPS is not available here; use cpu")
-    return device
+    try:
+        return usable_device(name)
+    except ValueError as exc:
+        raise RLConfigError("device", str(exc).removeprefix(f"device {name!r}: ")) from None
+
+
+def _simulator(
+    instance: Instance, choice: str, device: torch.device
+) -> SwarmSimulator | TorchSwarmSimulator:
+    """The simulator of the training frames (:attr:`TrainConfig.simulator`): the torch one, in
+    float64, on the learner's device; or the numpy one."""
+    if choice == "torch" or (choice == "auto" and device.type != "cpu"):
+        return TorchSwarmSimulator(instance, device, dtype=torch.float64)
+    return SwarmSimulator(instance)
 
 
 def _crossed(before: int, after: int, every: int) -> bool:

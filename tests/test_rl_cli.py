@@ -6,8 +6,10 @@ import argparse
 import json
 
 import pytest
+import torch
 
 from aoi_opt.errors import AoiOptError
+from rl.checkpoint import load_checkpoint
 from rl.cli import EVALUATE, TRAIN, add_evaluate_parser, add_train_parser
 
 
@@ -117,6 +119,22 @@ def test_train_without_flushing_denormals_and_the_flag_restored(tmp_path, capsys
         "flush_denormals"
     ]
     assert flushing_denormals() is before
+
+
+def test_train_on_the_torch_simulator_gives_the_numpy_simulators_run(tmp_path, capsys):
+    runs = {}
+    for simulator in ("numpy", "torch"):
+        out = tmp_path / simulator
+        assert _run([*TRAIN_ARGS, "--out", str(out), "--simulator", simulator, "--json"]) == 0
+        capsys.readouterr()
+        assert (
+            json.loads((out / "config.json").read_text())["train_config"]["simulator"] == simulator
+        )
+        runs[simulator] = load_checkpoint(out / "policy.pt", with_replay=False)["learner"]["online"]
+    assert all(torch.equal(runs["numpy"][k], runs["torch"][k]) for k in runs["numpy"])
+    with pytest.raises(SystemExit) as err:
+        _run([*TRAIN_ARGS, "--out", str(tmp_path / "x"), "--simulator", "jax"])
+    assert err.value.code == 2
 
 
 def test_train_needs_a_scheme_and_commands_are_exported():

@@ -69,7 +69,8 @@ def test_masked_epsilon_greedy_never_picks_an_illegal_move(eps, k):
         mask = legal_action_mask(torch.from_numpy(legal), c)
         q = torch.randn(3, 50, (5 * c) ** k) + 100.0 * (~mask)
         actions = select_actions(q, legal, c, eps, np.random.default_rng(trial))
-        assert actions.shape == (3, 50) and actions.dtype == np.int64
+        assert actions.shape == (3, 50) and actions.dtype == torch.int64
+        actions = actions.numpy()
         moves = _moves_of(actions, c, k)
         assert np.take_along_axis(legal, moves[..., None], axis=-1).all()
         if eps == 0.0:  # greedy = arg-max over the legal set
@@ -81,7 +82,7 @@ def test_random_legal_actions_cover_every_legal_choice_uniformly():
     c = 3
     legal = np.zeros((1, 6000, 1, 5), dtype=bool)
     legal[..., [0, 2, 4]] = True
-    a = random_legal_actions(legal, c, np.random.default_rng(0))[0]
+    a = random_legal_actions(legal, c, np.random.default_rng(0))[0].numpy()
     moves, clusters = a // c, a % c
     assert set(np.unique(moves)) == {0, 2, 4}
     counts = np.bincount(moves * c + clusters, minlength=5 * c)

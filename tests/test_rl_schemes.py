@@ -97,7 +97,7 @@ def test_rewards_paper_is_eq_reward_and_p1_differs_from_the_stage_cost_by_others
     for reward in ("paper", "p1"):
         scheme = make_scheme(name, inst3, reward=reward)
         scheme.reset(2)
-        by_reward[reward] = scheme.feedback(out, clusters)  # (U, B)
+        by_reward[reward] = scheme.feedback(out, clusters).numpy()  # (U, B)
     assert np.array_equal(by_reward["paper"], out.rewards.T)  # eq. (Reward), bit for bit
     others = s.zeta / s.devices * (out.uav_power.sum(axis=1)[None] - out.uav_power.T)
     # Each UAV's p1 reward is -(P1 stage cost) but for the other UAVs' powers, which its own
@@ -135,7 +135,7 @@ def test_co_marl_input_changes_with_the_choices_of_its_predecessors(inst3):
     for u in range(3):
         for v in range(3):
             if v < u:
-                assert torch.equal(slots[u, :, v].long(), torch.from_numpy(actions[v]))
+                assert torch.equal(slots[u, :, v].long(), actions[v])
             else:
                 assert (slots[u, :, v] == -1).all()
     # Another choice of UAV 0 changes UAV 1's and UAV 2's inputs but never UAV 0's own.
@@ -147,7 +147,7 @@ def test_co_marl_input_changes_with_the_choices_of_its_predecessors(inst3):
     assert (x1[1, differ] != x2[1, differ]).any(dim=-1).all()
     # The one-hot encoding: move and cluster of the predecessor, zeros where not chosen.
     hot = x1[1, :, 2 + c :].reshape(64, 3, 5 + c)
-    a0 = torch.from_numpy(actions[0])
+    a0 = actions[0]
     assert torch.equal(hot[:, 0, :5].argmax(-1), a0 // c)
     assert torch.equal(hot[:, 0, 5:].argmax(-1), a0 % c)
     assert hot[:, 0].sum(-1).eq(2).all() and hot[:, 1:].eq(0).all()

@@ -10,7 +10,6 @@ import rl_setup
 import torch
 
 from rl.checkpoint import CHECKPOINT_NAME, PREVIOUS_NAME, load_checkpoint
-from rl.config import TrainConfig
 from rl.errors import CheckpointError, RLConfigError
 from rl.trainer import Trainer, seed_folder
 
@@ -151,31 +150,6 @@ def test_stacked_and_separate_seed_streams_draw_the_same_exploration():
         alone = exploration(legal[3 * i : 3 * (i + 1)], 3, 0.5, np.random.default_rng(s))
         assert np.array_equal(together[0][3 * i : 3 * (i + 1)], alone[0])
         assert np.array_equal(together[1][3 * i : 3 * (i + 1)], alone[1])
-
-
-def test_an_unavailable_device_is_refused_with_one_line(inst):
-    from rl.trainer import Trainer as T
-
-    with pytest.raises(RLConfigError, match="device"):
-        TrainConfig(device="gpu0")
-    if not torch.cuda.is_available():
-        with pytest.raises(RLConfigError, match="CUDA is not available"):
-            T(inst, _cfg("pco-marl", device="cuda"), DQN)
-
-
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
-@pytest.mark.parametrize("scheme", ["co-marl", "pco-marl"])
-def test_training_on_cuda_follows_the_cpu_run(scheme, inst, tmp_path):
-    cpu = Trainer(inst, _cfg(scheme), DQN)
-    cpu.train(progress=False, evaluate=False)
-    gpu = Trainer(inst, _cfg(scheme, device="cuda", out_dir=str(tmp_path / "g")), DQN)
-    gpu.train(progress=False, evaluate=False)
-    assert gpu.learner.updates == cpu.learner.updates
-    # Same draws, same replay actions until float rounding makes a greedy choice differ.
-    first = gpu.replay.action[:, :60].cpu()
-    assert torch.equal(first, cpu.replay.action[:, :60])
-    # A GPU checkpoint loads on the CPU.
-    assert Trainer.resume(tmp_path / "g", device="cpu").episodes_done == 24
 
 
 @pytest.mark.parametrize(
