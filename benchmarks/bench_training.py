@@ -1,8 +1,11 @@
 """Benchmark: training speed against the machine's own matrix-product limit, in one run.
 
-Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick] [--compile]``.
+Run: ``python benchmarks/bench_training.py [--threads N] [--seconds S] [--quick] [--compile]
+[--device DEV]``.
 
-It prints three tables, each from measurements of this run only:
+It prints these tables, each from measurements of this run only (``--device cuda``: tables (a),
+(b), (c) and (f) train on that device and (a)'s limit replays the products there; (b)'s
+reference stays on the CPU, as the authors' trainer runs; (d) and (e) are CPU tables):
 
 (a) **Against the matmul limit.** Co-, PCo- and D-MARL at U = 3 and U = 10 on the paper
     scenario (instance seed 0), with the default settings (:class:`rl.config.DQNConfig`: 1/16
@@ -37,6 +40,12 @@ It prints three tables, each from measurements of this run only:
     (same frames, same gradient steps of the same networks;
     the copies' numbers drift apart where a denormal was flushed), process CPU s per batch,
     one thread (the flag is per thread: worker threads keep the one they started with).
+
+(f) **Frames on the device.** The same trainer with the numpy simulator (frames on the host:
+    observations up, actions down, every frame) and with the torch simulator on the trainer's
+    device (``TrainConfig.simulator``): the two train the same run bit for bit, so this is the
+    same work; training frames/s, interleaved spells, U = 10, defaults. On the CPU it shows what
+    the torch path costs there; on a GPU whether keeping the frames on it pays.
 
 Every table runs with denormals flushed, as training does, except where (b) and (e) say.
 Timing starts after the replay holds ``learning_starts`` frames; each rate is the best of
@@ -97,12 +106,20 @@ def _spec(a):
     return _Operand((tuple(a.shape), tuple(a.stride()))) if isinstance(a, torch.Tensor) else a
 
 
-def _operand(shape, stride) -> torch.Tensor:
-    return torch.empty_strided(shape, stride).uniform_(-1, 1)
+def _operand(shape, stride, device) -> torch.Tensor:
+    """A random tensor of ``shape`` and ``stride`` (a stride of 0, an expanded operand, too)."""
+    size = 1 + sum((n - 1) * st for n, st in zip(shape, stride, strict=True) if n > 0)
+    return torch.empty(size, device=device).uniform_(-1, 1).as_strided(shape, stride)
 
 
-def matmul_limit_seconds(calls: list[tuple], repeats: int = 5) -> float:
-    """Best time of replaying ``calls`` back to back on preallocated operands."""
+def _sync(device: torch.device) -> None:
+    """Wait for the device's queued work (a GPU's kernels run after the host returns)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def matmul_limit_seconds(calls: list[tuple], device: torch.device, repeats: int = 5) -> float:
+    """Best time of replaying ``calls`` back to back on preallocated operands on ``device``."""
     cache: dict[tuple, torch.Tensor] = {}
 
     def real(a, role: str = "in"):
@@ -111,7 +128,7 @@ def matmul_limit_seconds(calls: list[tuple], repeats: int = 5) -> float:
         if not isinstance(a, _Operand):
             return a
         if (role, a) not in cache:
-            cache[role, a] = _operand(*a)
+            cache[role, a] = _operand(*a, device)
         return cache[role, a]
 
     prepared = [
@@ -124,10 +141,12 @@ def matmul_limit_seconds(calls: list[tuple], repeats: int = 5) -> float:
             func(*args, **kwargs)
 
     replay()  # warm-up
+    _sync(device)
     best = float("inf")
     for _ in range(repeats):
         start = time.perf_counter()
         replay()
+        _sync(device)
         best = min(best, time.perf_counter() - start)
     return best
 
@@ -146,9 +165,11 @@ def training_rate(trainer: Trainer, budget_s: float, repeats: int = 2) -> float:
     seeds = len(trainer.seeds)
     best = 0.0
     for _ in range(repeats):
+        _sync(trainer.device)
         frames0, start = trainer.frames, time.perf_counter()
         while time.perf_counter() - start < budget_s:
             trainer.play_batch(envs)
+        _sync(trainer.device)
         best = max(best, seeds * (trainer.frames - frames0) / (time.perf_counter() - start))
     return best
 
@@ -159,7 +180,7 @@ def flops_and_limit(trainer: Trainer) -> tuple[float, float]:
     recorder = _MatmulRecorder()
     with counter, recorder:
         trainer.play_batch(trainer.config.envs)
-    return float(counter.get_total_flops()), matmul_limit_seconds(recorder.calls)
+    return float(counter.get_total_flops()), matmul_limit_seconds(recorder.calls, trainer.device)
 
 
 def measure(make: Callable[[], Trainer], budget_s: float) -> dict:
@@ -180,18 +201,30 @@ def measure(make: Callable[[], Trainer], budget_s: float) -> dict:
     }
 
 
-def paper_trainer(instance, scheme: str, dqn: DQNConfig, seeds=None, compile=False) -> Trainer:
+def paper_trainer(
+    instance,
+    scheme: str,
+    dqn: DQNConfig,
+    seeds=None,
+    compile=False,
+    device: str = "cpu",
+    simulator: str = "auto",
+) -> Trainer:
     """A trainer of the paper's budget (100 000 episodes: its budget-following settings)."""
-    config = TrainConfig(scheme=scheme, episodes=100_000, compile=compile)
+    config = TrainConfig(
+        scheme=scheme, episodes=100_000, compile=compile, device=device, simulator=simulator
+    )
     return Trainer(instance, config, dqn, seeds=seeds)
 
 
-def table_limit(budget_s: float, uavs: tuple[int, ...], compile=False) -> None:
+def table_limit(budget_s: float, uavs: tuple[int, ...], compile=False, device="cpu") -> None:
     settings = {
         "defaults": DQNConfig(),
         "1/64 (old)": OLD_DEFAULTS,
     }
-    print("\n(a) Against the matmul limit (paper scenario, instance seed 0, B = 64, batch 128)")
+    print(
+        f"\n(a) Against the matmul limit (paper scenario, instance seed 0, B = 64, batch 128, {device})"
+    )
     head = f"{'scheme':<9} {'U':>3} {'settings':<14} {'frames/s':>9} {'GFLOP/s':>8} {'limit':>8} {'% of limit':>10} {'100k episodes':>13}"
     print(head)
     print("-" * len(head))
@@ -200,7 +233,9 @@ def table_limit(budget_s: float, uavs: tuple[int, ...], compile=False) -> None:
         for scheme in SCHEMES:
             for name, dqn in settings.items():
                 m = measure(
-                    lambda i=instance, s=scheme, d=dqn: paper_trainer(i, s, d, compile=compile),
+                    lambda i=instance, s=scheme, d=dqn: paper_trainer(
+                        i, s, d, compile=compile, device=device
+                    ),
                     budget_s,
                 )
                 minutes = 100_000 * instance.scenario.horizon / m["frames_per_s"] / 60
@@ -242,7 +277,7 @@ def authors_dqn() -> DQNConfig:
     )
 
 
-def table_same_work(budget_s: float, reference_frames: int, compile=False) -> None:
+def table_same_work(budget_s: float, reference_frames: int, compile=False, device="cpu") -> None:
     from reference_trainer import ReferenceTrainer
 
     instance = authors_setting()
@@ -252,8 +287,9 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False) -> No
         f"\n(b) Same work as the authors' trainer: {s.grid_x} x {s.grid_y} grid, D = {s.devices}, "
         f"C = {s.n_clusters}, U = {s.uavs}, T = {s.horizon}, A_max = {s.a_max}; PCo-MARL, 256-256, "
         "batch 32, one gradient step per UAV network per frame, soft targets 1e-3"
+        f"; this trainer on {device}, the reference on the CPU"
     )
-    config = TrainConfig(scheme="pco-marl", episodes=100_000, compile=compile)
+    config = TrainConfig(scheme="pco-marl", episodes=100_000, compile=compile, device=device)
     trainer = Trainer(instance, config, dqn)
     _warm(trainer)
     fast = training_rate(trainer, budget_s)
@@ -275,12 +311,12 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False) -> No
     )
 
 
-def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=False) -> None:
+def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=False, device="cpu") -> None:
     instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
     dqn = DQNConfig()
     print(
         f"\n(c) {len(seeds)} seeds in one process against {len(seeds)} runs one after another "
-        "(defaults, U = 10; frames/s of all seeds together)"
+        f"(defaults, U = 10, {device}; frames/s of all seeds together)"
     )
     head = f"{'scheme':<9} {'sequential frames/s':>20} {'batched frames/s':>17} {'ratio':>6} {'batched % of limit':>19}"
     print(head)
@@ -288,12 +324,17 @@ def table_seeds(budget_s: float, seeds: tuple[int, ...], compile=False) -> None:
     for scheme in ("co-marl", "pco-marl"):
         times = []
         for seed in seeds:  # each seed alone: the same budget of frames/s
-            trainer = paper_trainer(instance, scheme, dqn, seeds=(seed,), compile=compile)
+            trainer = paper_trainer(
+                instance, scheme, dqn, seeds=(seed,), compile=compile, device=device
+            )
             _warm(trainer)
             times.append(1.0 / training_rate(trainer, budget_s))
         sequential = len(seeds) / sum(times)
         m = measure(
-            lambda s=scheme: paper_trainer(instance, s, dqn, seeds=seeds, compile=compile), budget_s
+            lambda s=scheme: paper_trainer(
+                instance, s, dqn, seeds=seeds, compile=compile, device=device
+            ),
+            budget_s,
         )
         print(
             f"{scheme:<9} {sequential:>20,.0f} {m['frames_per_s']:>17,.0f} "
@@ -391,13 +432,46 @@ def table_denormals(rounds: int, batches: int, warm: int) -> None:
     torch.set_num_threads(threads)
 
 
+def table_simulators(budget_s: float, rounds: int, device="cpu") -> None:
+    """(f) The numpy simulator against the torch one on the trainer's device: one trainer
+    each, the same run, interleaved spells, best frames/s of each."""
+    print(
+        f"\n(f) Frames on the device: numpy simulator against torch on {device} (defaults, U = 10)"
+    )
+    head = f"{'scheme':<9} {'numpy frames/s':>15} {'torch frames/s':>15} {'torch / numpy':>14}"
+    print(head)
+    print("-" * len(head))
+    instance = make_instance(Scenario.preset("paper", uavs=10), seed=0)
+    for scheme in ("co-marl", "pco-marl"):
+        trainers = {
+            sim: paper_trainer(instance, scheme, DQNConfig(), device=device, simulator=sim)
+            for sim in ("numpy", "torch")
+        }
+        for trainer in trainers.values():
+            _warm(trainer)
+        best = {sim: 0.0 for sim in trainers}
+        for _ in range(rounds):
+            for sim, trainer in trainers.items():
+                best[sim] = max(best[sim], training_rate(trainer, budget_s, repeats=1))
+        print(
+            f"{scheme:<9} {best['numpy']:>15,.0f} {best['torch']:>15,.0f} "
+            f"{best['torch'] / best['numpy']:>14.2f}",
+            flush=True,
+        )
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short budgets (smoke run)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
     parser.add_argument("--seconds", type=float, default=None, help="timing spell per setting")
     parser.add_argument(
-        "--tables", default="abcde", help="which tables to print, e.g. 'a' or 'bd' (default: abcde)"
+        "--tables",
+        default="abcdef",
+        help="which tables to print, e.g. 'a' or 'bd' (default: abcdef)",
+    )
+    parser.add_argument(
+        "--device", default="cpu", help="torch device of tables a, b, c, f (default: cpu)"
     )
     parser.add_argument(
         "--compile", action="store_true", help="compile the gradient step (TrainConfig.compile)"
@@ -409,18 +483,21 @@ def main(argv=None) -> None:
     budget = args.seconds if args.seconds is not None else (2.0 if args.quick else 10.0)
     print(
         f"torch {torch.__version__}, {args.threads} thread(s), timing spells of {budget:g} s, "
-        f"compiled step: {'on' if args.compile else 'off (the default)'}"
+        f"compiled step: {'on' if args.compile else 'off (the default)'}, device {args.device}"
     )
+    dev = args.device
     if "a" in args.tables:
-        table_limit(budget, (3, 10), compile)
+        table_limit(budget, (3, 10), compile, dev)
     if "b" in args.tables:
-        table_same_work(budget, 200 if args.quick else 1000, compile)
+        table_same_work(budget, 200 if args.quick else 1000, compile, dev)
     if "c" in args.tables:
-        table_seeds(budget, (0, 1, 2), compile)
+        table_seeds(budget, (0, 1, 2), compile, dev)
     if "d" in args.tables:
         table_compiled_step(3 if args.quick else 15)
     if "e" in args.tables:
         table_denormals(1 if args.quick else 3, 1, 2 if args.quick else 6)
+    if "f" in args.tables:
+        table_simulators(budget, 1 if args.quick else 3, dev)
 
 
 if __name__ == "__main__":
