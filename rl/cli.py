@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import sys
 from fractions import Fraction
 from pathlib import Path
@@ -227,12 +228,27 @@ def _dqn_from_args(
     return (base or DQNConfig()).replace(**changes), changes
 
 
+def _flushes_denormals(args: argparse.Namespace) -> bool:
+    """Whether the run flushes denormals: the flag given, else a resumed run's own setting (from
+    its ``config.json``, or its first seed's), else on."""
+    if args.flush_denormals is not None:
+        return bool(args.flush_denormals)
+    if args.resume and args.out:
+        folder = Path(args.out)
+        for config in [folder / "config.json", *sorted(folder.glob("seed-*/config.json"))]:
+            try:
+                return bool(json.loads(config.read_text())["train_config"]["flush_denormals"])
+            except (OSError, ValueError, KeyError, TypeError):
+                continue
+    return True
+
+
 def run_train(args: argparse.Namespace) -> int:
     """Run ``aoi-opt train``; 0 when the budget is done, 130 when stopped by Ctrl-C."""
     from .denormals import denormals_flushed
 
     # Flushing from here on, before torch starts its worker threads, which then inherit it.
-    with denormals_flushed(args.flush_denormals is not False):
+    with denormals_flushed(_flushes_denormals(args)):
         progress = args.progress if args.progress is not None else sys.stderr.isatty()
         trainer = _resumed_trainer(args) if args.resume else _new_trainer(args)
         try:

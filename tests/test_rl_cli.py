@@ -10,7 +10,7 @@ import torch
 
 from aoi_opt.errors import AoiOptError
 from rl.checkpoint import load_checkpoint
-from rl.cli import EVALUATE, TRAIN, add_evaluate_parser, add_train_parser
+from rl.cli import EVALUATE, TRAIN, _flushes_denormals, add_evaluate_parser, add_train_parser
 
 
 def _parser():
@@ -114,6 +114,11 @@ def test_train_without_flushing_denormals_and_the_flag_restored(tmp_path, capsys
     assert _run([*TRAIN_ARGS, "--out", str(out), "--no-flush-denormals", "--json"]) == 0
     assert json.loads((out / "config.json").read_text())["train_config"]["flush_denormals"] is False
     assert flushing_denormals() is before
+    # A resume keeps the run's setting from its very start (torch's worker threads included),
+    # unless the command line names one.
+    resume = ["train", "--resume", "--out", str(out), "--episodes", "48"]
+    assert _flushes_denormals(_parser().parse_args(resume)) is False
+    assert _flushes_denormals(_parser().parse_args([*resume, "--flush-denormals"])) is True
     assert _run([*TRAIN_ARGS, "--out", str(tmp_path / "on"), "--json"]) == 0
     assert json.loads((tmp_path / "on" / "config.json").read_text())["train_config"][
         "flush_denormals"
