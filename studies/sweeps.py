@@ -18,6 +18,7 @@ paper's D-MARL beats the random walk (27.5 Mbps half duplex, 22.5 Mbps full dupl
 
 from __future__ import annotations
 
+import json
 import math
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -367,31 +368,61 @@ def _doc_summary(budget) -> str:
         f" greedy policy scored; random walk scored over {budget.eval_episodes} episodes."
         " Bands: 95% confidence interval of the mean over seeds. Bound: scheduling bound"
         " (with zeta = 0 for the average AoI). Certified: the optimum of P1 lies between the"
-        " best proven bound and the best replayed plan of `aoi-opt certify`"
-        f" ({budget.certify_time:g} s per instance), means over seeds; drawn on the P1 figure."
+        " best proven bound of `aoi-opt certify`"
+        f" ({budget.certify_time:g} s per instance) and the best plan known for the instance"
+        " (certify's replayed plan, or any method's P1 here where lower), means over seeds;"
+        " drawn on the P1 figure."
     )
 
 
 def _collect(records, x_name: str) -> dict:
-    """``{"values": {(setting, method, field): [values over seeds]}, "settings": set}``."""
+    """``{"values": {(setting, method, field): [values over seeds]}, "settings": set}``.
+
+    The certified band's top is the best plan known for its instance: ``certify``'s own, or the
+    P1 of any policy or learner of the study on the same instance where that is lower (each is
+    a policy's mean cost, so no lower than the optimum).
+    """
+    ok = [rec for rec in records if rec.get("status") == "ok"]
+    best_plan = _best_plans(ok)
     values: dict[tuple, list[float]] = defaultdict(list)
     settings = set()
-    for rec in records:
-        if rec.get("status") != "ok":
-            continue
+    for rec in ok:
         tags = rec["params"].get("tags", {})
         key = _setting_key(tags, x_name)
         settings.add(key)
+        name = rec["params"]["method"]
         result = rec.get("result") or {}
         for field_name in ("average_aoi", "objective", "bound", "bound_aoi"):
             v = result.get(field_name)
-            if v is not None:
-                values[(key, rec["params"]["method"], field_name)].append(float(v))
+            if v is None:
+                continue
+            if field_name == "objective" and METHODS[name].kind == "certified":
+                v = min(float(v), best_plan.get(_instance_key(rec), math.inf))
+            values[(key, name, field_name)].append(float(v))
         evals = (result.get("curve") or {}).get("eval_objective") or []
         if len(evals) >= 2:  # a learner evaluated during training: its last two evaluations
             for field_name, v in (("eval_before_last", evals[-2]), ("eval_last", evals[-1])):
-                values[(key, rec["params"]["method"], field_name)].append(float(v))
+                values[(key, name, field_name)].append(float(v))
     return {"values": dict(values), "settings": settings, "x_name": x_name}
+
+
+#: Methods whose P1 is some policy's cost on the instance, so no lower than its optimum.
+_PLAN_KINDS = ("learner", "policy", "exact")
+
+
+def _instance_key(rec: dict) -> str:
+    return json.dumps(rec["params"]["instance"], sort_keys=True)
+
+
+def _best_plans(records) -> dict[str, float]:
+    """The lowest P1 of any policy, learner or exact method, per instance."""
+    best: dict[str, float] = {}
+    for rec in records:
+        v = (rec.get("result") or {}).get("objective")
+        if v is not None and METHODS[rec["params"]["method"]].kind in _PLAN_KINDS:
+            k = _instance_key(rec)
+            best[k] = min(best.get(k, math.inf), float(v))
+    return best
 
 
 def convergence_table(points, methods, row_tags, order) -> str | None:

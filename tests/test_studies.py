@@ -346,6 +346,27 @@ def test_sweep_draws_the_certified_band_on_p1(tmp_path):
     assert (tmp_path / "fig-uavs-p1.png").exists()
 
 
+def test_the_certified_band_tops_at_the_best_plan_known_for_its_instance():
+    from studies.sweeps import _collect
+
+    def rec(method, seed, **result):
+        params = {"method": method, "instance": {"preset": "tiny", "seed": seed},
+                  "tags": {"uavs": 2, "instance_seed": seed}}  # fmt: skip
+        return {"status": "ok", "params": params, "result": result}
+
+    records = [
+        rec("certified", 0, objective=5.0, bound=4.0),
+        rec("certified", 1, objective=5.0, bound=4.0),
+        rec("mpc", 0, objective=4.5, average_aoi=3.0),  # a policy below certify's plan
+        rec("random-walk", 1, objective=6.0, average_aoi=2.0),  # above it: no change
+        rec("scheduling-bound", 0, objective=3.9, bound=3.9),  # a bound is no plan
+        {**rec("co-marl", 1, objective=4.7), "status": "failed"},  # a failed cell: no plan
+    ]
+    points = _collect(records, "uavs")
+    assert points["values"][((2,), "certified", "objective")] == [4.5, 5.0]
+    assert points["values"][((2,), "certified", "bound")] == [4.0, 4.0]
+
+
 def test_sweep_records_learner_evaluations_and_reports_convergence(tmp_path):
     # eval_every puts greedy evaluations into each learner cell's key and record, and the
     # report compares each learner's last two of them.
