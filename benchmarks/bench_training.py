@@ -289,8 +289,7 @@ def table_same_work(budget_s: float, reference_frames: int, compile=False, devic
         "batch 32, one gradient step per UAV network per frame, soft targets 1e-3"
         f"; this trainer on {device}, the reference on the CPU"
     )
-    config = TrainConfig(scheme="pco-marl", episodes=100_000, compile=compile, device=device)
-    trainer = Trainer(instance, config, dqn)
+    trainer = paper_trainer(instance, "pco-marl", dqn, compile=compile, device=device)
     _warm(trainer)
     fast = training_rate(trainer, budget_s)
     ref = ReferenceTrainer(instance, "pco-marl", dqn, seed=0, total_frames=100_000 * s.horizon)

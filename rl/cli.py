@@ -372,7 +372,7 @@ def _new_trainer(args: argparse.Namespace):
         simulator=args.simulator or TrainConfig().simulator,
         max_joint_actions=args.max_joint_actions,
         compile=bool(args.compile),
-        flush_denormals=args.flush_denormals is not False,
+        flush_denormals=_flushes_denormals(args),
     )
     return Trainer(instance, config, dqn, seeds=seeds if len(seeds) > 1 else None)
 
