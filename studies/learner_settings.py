@@ -312,7 +312,10 @@ def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, la
         ax.set_title(f"{METHODS[method].label}, U = {u}")
         ax.set_xlabel("training episodes")
         ax.set_ylabel(f"greedy {label}")
-    axes[0][0].legend(fontsize=7)
+    # The legend goes on the panel with the most curves (a panel may still wait for its cells).
+    fullest = max(axes[0], key=lambda ax: len(ax.get_legend_handles_labels()[1]))
+    if fullest.get_legend_handles_labels()[1]:
+        fullest.legend(fontsize=7)
     fig.suptitle(f"learner-settings: {label} ({b.describe()})", fontsize=9)
     if quick:
         mark_quick(fig, quick_note(b))
