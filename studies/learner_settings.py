@@ -31,12 +31,11 @@ from typing import Any
 import numpy as np
 
 from aoi_opt.errors import AoiOptError
-from aoi_opt.policy import mean_ci
 
 from .base import Budget, Study, StudyReport, learner_cell_params, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods
-from .outputs import fmt, mark_quick, markdown_table, save_figure, subplots
+from .outputs import fmt, mark_quick, markdown_table, plot_mean_curve, save_figure, subplots
 from .stats import summary
 from .tasks import instance_spec
 
@@ -295,18 +294,7 @@ def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, la
     for ax, (method, u) in zip(axes[0], panels, strict=True):
         for cand in b.candidates:
             res = runs.get((method, u, cand), [])
-            curves = [r.get("curve", {}) for r in res]
-            curves = [c for c in curves if c.get(metric)]
-            if not curves:
-                continue
-            n = min(len(c[metric]) for c in curves)
-            x = np.array(curves[0]["eval_episodes"][:n], dtype=float)
-            y = np.array([c[metric][:n] for c in curves], dtype=float)
-            mean = y.mean(axis=0)
-            line = ax.plot(x, mean, label=cand)[0]
-            if len(curves) > 1:
-                ci = np.array([mean_ci(y[:, i])[1] for i in range(n)])
-                ax.fill_between(x, mean - ci, mean + ci, color=line.get_color(), alpha=0.2)
+            plot_mean_curve(ax, [r.get("curve", {}) for r in res], metric, label=cand)
         if metric == "eval_average_aoi" and u in PAPER_AOI:
             ax.axhline(PAPER_AOI[u], color="k", ls="--", lw=1, label="paper (Co-MARL)")
         ax.set_title(f"{METHODS[method].label}, U = {u}")

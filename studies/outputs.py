@@ -17,8 +17,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from aoi_opt import __version__
 from aoi_opt.io import atomic_write_bytes, write_json_atomic
+from aoi_opt.policy import mean_ci
 
 from .cells import canonical_json
 
@@ -151,6 +154,28 @@ def subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
 
     fig = Figure(figsize=figsize)
     return fig, fig.subplots(nrows, ncols, **kwargs)
+
+
+def plot_mean_curve(ax, curves: Sequence[dict], metric: str, **line_kwargs):
+    """Draw the mean over ``curves`` of ``metric`` against ``eval_episodes``, with the 95%
+    confidence band of the mean where there are two or more; return the line, or None.
+
+    ``curves`` are learners' training curves (``result["curve"]`` of a learner cell: lists
+    ``eval_episodes`` and ``metric``, one entry per greedy evaluation); curves of different
+    lengths are cut to the shortest, so every point averages the same runs.
+    """
+    curves = [c for c in curves if c.get(metric)]
+    if not curves:
+        return None
+    n = min(len(c[metric]) for c in curves)
+    x = np.array(curves[0]["eval_episodes"][:n], dtype=float)
+    y = np.array([c[metric][:n] for c in curves], dtype=float)
+    mean = y.mean(axis=0)
+    line = ax.plot(x, mean, **line_kwargs)[0]
+    if len(curves) > 1:
+        ci = np.array([mean_ci(y[:, i])[1] for i in range(n)])
+        ax.fill_between(x, mean - ci, mean + ci, color=line.get_color(), alpha=0.2, lw=0)
+    return line
 
 
 def save_figure(fig, out_dir: str | Path, stem: str) -> list[Path]:

@@ -33,7 +33,14 @@ from aoi_opt.scenario import Scenario
 from .base import QUICK_DQN, LearnerBudget, Study, StudyReport, quick_note
 from .cells import Cell
 from .methods import METHODS, check_methods, crl_runs, method
-from .outputs import failures_note, mark_quick, markdown_table, save_figure, subplots
+from .outputs import (
+    failures_note,
+    mark_quick,
+    markdown_table,
+    plot_mean_curve,
+    save_figure,
+    subplots,
+)
 from .stats import summary
 from .tasks import instance_spec
 
@@ -216,6 +223,8 @@ class _Sweep(Study):
         table, md_tables = self._tables(points, budget)
         converged = convergence_table(points, budget.methods, self.row_tags, self._order(budget))
         if converged is not None:
+            curves = self._curves_figure(records, budget, out_dir, quick)
+            files += curves
             md_tables += [
                 "",
                 f"Convergence: each learner's P1 at its last two greedy evaluations (every"
@@ -223,6 +232,11 @@ class _Sweep(Study):
                 " change between them:",
                 "",
                 converged,
+                "",
+                "Learning curves: each learner's greedy P1 and average AoI at its evaluations"
+                " during training, mean and 95% band over seeds, a line per point of the figure:",
+                "",
+                *([f"![learning curves]({self.stem}-curves.png)"] if curves else []),
             ]
         md = [
             f"## Average AoI against {self.x_label}",
@@ -288,6 +302,60 @@ class _Sweep(Study):
 
     def _mark_paper(self, ax, filt, budget) -> None:
         pass
+
+    def _point_label(self, key: tuple) -> str:
+        """The legend label of one point of the x-axis (``key`` as :func:`_setting_key`)."""
+        return f"{key[-1]:g}"
+
+    def _curves_figure(self, records, budget, out_dir, quick) -> list[Path]:
+        """The learners' learning curves: greedy P1 and average AoI against training episodes
+        (mean and 95% band over seeds), a column per learner, a row per (panel, metric), a
+        line per point of the x-axis. Empty where no learner was evaluated during training."""
+        learners = [m for m in budget.methods if METHODS[m].kind == "learner"]
+        curves: dict[tuple, list[dict]] = defaultdict(list)
+        for rec in records:
+            name = rec["params"]["method"]
+            curve = (rec.get("result") or {}).get("curve") or {}
+            if rec.get("status") == "ok" and name in learners and curve.get("eval_objective"):
+                key = _setting_key(rec["params"].get("tags", {}), self.x_name)
+                curves[(key, name)].append(curve)
+        if not curves:
+            return []
+        keys = sorted({key for key, _ in curves}, key=self._order(budget))
+        rows = [
+            (title, filt, metric, ylabel)
+            for title, filt in self.panels(budget)
+            for metric, ylabel in (("eval_objective", "P1"), ("eval_average_aoi", "average AoI"))
+        ]
+        fig, axes = subplots(len(rows), len(learners), figsize=(4.2 * len(learners),
+                             3.2 * len(rows)), squeeze=False)  # fmt: skip
+        from matplotlib import colormaps  # imported when drawn, as every figure here
+        from matplotlib.ticker import LogFormatter, StrMethodFormatter
+
+        cmap = colormaps["viridis"]
+        for row, (title, filt, metric, ylabel) in zip(axes, rows, strict=True):
+            shown = [k for k in keys if "duplex" not in filt or k[0] == filt["duplex"]]
+            for ax, name in zip(row, learners, strict=True):
+                for j, key in enumerate(shown):
+                    color = cmap(0.9 * j / max(1, len(shown) - 1))
+                    plot_mean_curve(ax, curves.get((key, name), []), metric, color=color,
+                                    label=self._point_label(key))  # fmt: skip
+                ax.set_yscale("log")  # points of the x-axis differ by several times in P1
+                ax.yaxis.set_major_formatter(StrMethodFormatter("{x:g}"))
+                # minor ticks labelled only on axes spanning about a decade or less
+                ax.yaxis.set_minor_formatter(LogFormatter(minor_thresholds=(1.2, 0.6)))
+                ax.tick_params(axis="y", which="both", labelsize=7)
+                ax.set_title(METHODS[name].label + (f", {title}" if title else ""), fontsize=9)
+                ax.set_xlabel("training episodes")
+                ax.set_ylabel(f"greedy {ylabel}")
+                ax.grid(alpha=0.3, which="both")
+            fullest = max(row, key=lambda ax: len(ax.get_legend_handles_labels()[1]))
+            if fullest.get_legend_handles_labels()[1]:
+                fullest.legend(fontsize=7, ncol=2)
+        fig.tight_layout(rect=(0, 0.04 if quick else 0, 1, 1))
+        if quick:
+            mark_quick(fig, quick_note(budget))
+        return save_figure(fig, out_dir, f"{self.stem}-curves")
 
     def _band(self, ax, points, name, filt) -> None:
         """The certified band: from the mean proven bound to the mean best plan's P1."""
@@ -496,6 +564,9 @@ class RateStudy(_Sweep):
         rank = {d: k for k, d in enumerate(budget.duplex)}
         return lambda key: (rank.get(key[0], len(rank)), key[1])
 
+    def _point_label(self, key: tuple) -> str:
+        return f"{key[1]:g} Mbps"
+
     def panels(self, budget: RateBudget):
         return [(f"{d} duplex, U = {budget.uavs}", {"duplex": d}) for d in budget.duplex]
 
@@ -572,6 +643,9 @@ class UavStudy(_Sweep):
             tags = {"uavs": int(u), "rate_mbps": float(budget.rate_mbps), "duplex": budget.duplex}
             out.append((f"U{int(u)}", overrides, tags))
         return out
+
+    def _point_label(self, key: tuple) -> str:
+        return f"U = {key[0]}"
 
     def panels(self, budget: UavBudget):
         return [(f"{budget.duplex} duplex, {budget.rate_mbps:g} Mbps", {})]

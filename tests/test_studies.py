@@ -344,6 +344,7 @@ def test_sweep_draws_the_certified_band_on_p1(tmp_path):
     low, high = (float(v) for v in cell.strip("[]").split(","))
     assert low <= high
     assert (tmp_path / "fig-uavs-p1.png").exists()
+    assert not (tmp_path / "fig-uavs-curves.png").exists()  # no learner, so no curves
 
 
 def test_the_certified_band_tops_at_the_best_plan_known_for_its_instance():
@@ -390,3 +391,25 @@ def test_sweep_records_learner_evaluations_and_reports_convergence(tmp_path):
     assert "Convergence: each learner's P1 at its last two greedy evaluations (every 32" in md
     before, last = curve["eval_objective"]
     assert f"{before:.4g} -> {last:.4g} ({100 * (last - before) / before:+.1f}%)" in md
+    assert "![learning curves](fig-uavs-curves.png)" in md
+    assert (tmp_path / "fig-uavs-curves.png").exists()
+
+
+def test_plot_mean_curve_averages_the_common_evaluations_with_a_band():
+    from studies.outputs import plot_mean_curve, subplots
+
+    _, axes = subplots(1, 1, squeeze=False)
+    ax = axes[0][0]
+    curves = [
+        {"eval_episodes": [10, 20, 30], "eval_objective": [4.0, 3.0, 2.0]},
+        {"eval_episodes": [10, 20], "eval_objective": [6.0, 5.0]},  # stopped early: cut to 2
+        {"eval_episodes": [10, 20], "eval_average_aoi": [1.0, 1.0]},  # no such metric: left out
+    ]
+    line = plot_mean_curve(ax, curves, "eval_objective", label="x")
+    assert list(line.get_xdata()) == [10.0, 20.0]
+    assert list(line.get_ydata()) == [5.0, 4.0]
+    (band,) = ax.collections  # the 95% band of two runs: t(0.975, 1) * s / sqrt(2)
+    half = 12.706204736 * np.std([4.0, 6.0], ddof=1) / np.sqrt(2)
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert ys.min() == pytest.approx(4.0 - half) and ys.max() == pytest.approx(5.0 + half)
+    assert plot_mean_curve(ax, curves[2:], "eval_objective") is None
