@@ -330,7 +330,7 @@ class _Sweep(Study):
         fig, axes = subplots(len(rows), len(learners), figsize=(4.2 * len(learners),
                              3.2 * len(rows)), squeeze=False)  # fmt: skip
         from matplotlib import colormaps  # imported when drawn, as every figure here
-        from matplotlib.ticker import LogFormatter, StrMethodFormatter
+        from matplotlib.ticker import NullFormatter, StrMethodFormatter
 
         cmap = colormaps["viridis"]
         for row, (title, filt, metric, ylabel) in zip(axes, rows, strict=True):
@@ -341,9 +341,12 @@ class _Sweep(Study):
                     plot_mean_curve(ax, curves.get((key, name), []), metric, color=color,
                                     label=self._point_label(key))  # fmt: skip
                 ax.set_yscale("log")  # points of the x-axis differ by several times in P1
+                low, high = ax.get_ylim()
                 ax.yaxis.set_major_formatter(StrMethodFormatter("{x:g}"))
-                # minor ticks labelled only on axes spanning about a decade or less
-                ax.yaxis.set_minor_formatter(LogFormatter(minor_thresholds=(1.2, 0.6)))
+                # minor ticks labelled too where the axis spans less than about a decade
+                ax.yaxis.set_minor_formatter(
+                    StrMethodFormatter("{x:g}") if high < 12 * low else NullFormatter()
+                )
                 ax.tick_params(axis="y", which="both", labelsize=7)
                 ax.set_title(METHODS[name].label + (f", {title}" if title else ""), fontsize=9)
                 ax.set_xlabel("training episodes")
