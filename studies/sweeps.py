@@ -209,9 +209,6 @@ class _Sweep(Study):
         """``(title, tag filter)`` of each figure panel."""
         return [("", {})]
 
-    def paper_marks(self, panel_filter: dict) -> dict:
-        return {}
-
     def report(self, records, budget, out_dir: Path, quick: bool) -> StudyReport:
         points = _collect(records, self.x_name)
         files = []
