@@ -109,8 +109,14 @@ def main(argv: list[str] | None = None) -> dict:
     )
     loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
     optim = torch.optim.Adam(loss.parameters(), lr=args.lr)
+    # The actor is a plain MLP: it needs no transform (InitTracker) appended to the env, and
+    # saying so keeps torchrl >= 0.16 from appending one (0.15 only warns).
     collector = Collector(
-        env, actor, frames_per_batch=args.frames_per_batch, total_frames=args.steps
+        env,
+        actor,
+        frames_per_batch=args.frames_per_batch,
+        total_frames=args.steps,
+        auto_register_policy_transforms=False,
     )
     for batch in collector:
         with torch.no_grad():
