@@ -220,7 +220,7 @@ class _Sweep(Study):
         table, md_tables = self._tables(points, budget)
         converged = convergence_table(points, budget.methods, self.row_tags, self._order(budget))
         if converged is not None:
-            curves = self._curves_figure(records, budget, out_dir, quick)
+            curves = self._curves_figure(points, budget, out_dir, quick)
             files += curves
             md_tables += [
                 "",
@@ -304,18 +304,12 @@ class _Sweep(Study):
         """The legend label of one point of the x-axis (``key`` as :func:`_setting_key`)."""
         return f"{key[-1]:g}"
 
-    def _curves_figure(self, records, budget, out_dir, quick) -> list[Path]:
+    def _curves_figure(self, points, budget, out_dir, quick) -> list[Path]:
         """The learners' learning curves: greedy P1 and average AoI against training episodes
         (mean and 95% band over seeds), a column per learner, a row per (panel, metric), a
         line per point of the x-axis. Empty where no learner was evaluated during training."""
         learners = [m for m in budget.methods if METHODS[m].kind == "learner"]
-        curves: dict[tuple, list[dict]] = defaultdict(list)
-        for rec in records:
-            name = rec["params"]["method"]
-            curve = (rec.get("result") or {}).get("curve") or {}
-            if rec.get("status") == "ok" and name in learners and curve.get("eval_objective"):
-                key = _setting_key(rec["params"].get("tags", {}), self.x_name)
-                curves[(key, name)].append(curve)
+        curves = points["curves"]
         if not curves:
             return []
         keys = sorted({key for key, _ in curves}, key=self._order(budget))
@@ -331,7 +325,7 @@ class _Sweep(Study):
 
         cmap = colormaps["viridis"]
         for row, (title, filt, metric, ylabel) in zip(axes, rows, strict=True):
-            shown = [k for k in keys if "duplex" not in filt or k[0] == filt["duplex"]]
+            shown = [k for k in keys if _in_panel(k, filt)]
             for ax, name in zip(row, learners, strict=True):
                 for j, key in enumerate(shown):
                     color = cmap(0.9 * j / max(1, len(shown) - 1))
@@ -453,6 +447,7 @@ def _collect(records, x_name: str) -> dict:
     ok = [rec for rec in records if rec.get("status") == "ok"]
     best_plan = _best_plans(ok)
     values: dict[tuple, list[float]] = defaultdict(list)
+    curves: dict[tuple, list[dict]] = defaultdict(list)
     settings = set()
     for rec in ok:
         tags = rec["params"].get("tags", {})
@@ -467,11 +462,14 @@ def _collect(records, x_name: str) -> dict:
             if field_name == "objective" and METHODS[name].kind == "certified":
                 v = min(float(v), best_plan.get(_instance_key(rec), math.inf))
             values[(key, name, field_name)].append(float(v))
-        evals = (result.get("curve") or {}).get("eval_objective") or []
-        if len(evals) >= 2:  # a learner evaluated during training: its last two evaluations
+        curve = result.get("curve") or {}
+        evals = curve.get("eval_objective") or []
+        if evals:  # a learner evaluated during training: its curve for the curves figure
+            curves[(key, name)].append(curve)
+        if len(evals) >= 2:  # and its last two evaluations for the convergence table
             for field_name, v in (("eval_before_last", evals[-2]), ("eval_last", evals[-1])):
                 values[(key, name, field_name)].append(float(v))
-    return {"values": dict(values), "settings": settings, "x_name": x_name}
+    return {"values": dict(values), "curves": dict(curves), "settings": settings, "x_name": x_name}
 
 
 #: Methods whose P1 is some policy's cost on the instance, so no lower than its optimum.
@@ -525,10 +523,15 @@ def _setting_key(tags: dict, x_name: str) -> tuple:
     return (tags.get("uavs"),)
 
 
+def _in_panel(key: tuple, filt: dict) -> bool:
+    """Whether the point ``key`` (as :func:`_setting_key`) is drawn on the panel ``filt``."""
+    return "duplex" not in filt or key[0] == filt["duplex"]
+
+
 def _series(points, name, field_name, filt):
     xs, mean, lo, hi = [], [], [], []
     for key in sorted(points["settings"], key=lambda k: k[-1]):
-        if "duplex" in filt and key[0] != filt["duplex"]:
+        if not _in_panel(key, filt):
             continue
         vals = points["values"].get((key, name, field_name))
         if not vals:
