@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,15 @@ from .outputs import fmt, mark_quick, markdown_table, plot_mean_curve, save_figu
 from .stats import summary
 from .tasks import instance_spec
 
-__all__ = ["CANDIDATES", "PAPER_AOI", "SettingsBudget", "LearnerSettings", "STUDIES", "is_defaults"]
+__all__ = [
+    "CANDIDATES",
+    "PAPER_AOI",
+    "paper_aoi",
+    "SettingsBudget",
+    "LearnerSettings",
+    "STUDIES",
+    "is_defaults",
+]
 
 #: What the study made the defaults: 1/16 step per frame, Double DQN, the P1 reward.
 _P1_DEFAULTS: dict[str, Any] = {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"}
@@ -85,10 +93,21 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # three times the step size, or twice the gradient steps.
     "1/16 double p1-reward lr 3e-4": {**_P1_DEFAULTS, "lr": 3e-4},
     "1/8 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 8},
+    # Probes for many clusters (half duplex at 15 Mbps: C = 50), where the defaults' greedy
+    # policy stays above the random walk at 20 000 episodes: four times the steps, or ten
+    # times the step size.
+    "1/4 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 4},
+    "1/16 double p1-reward lr 1e-3": {**_P1_DEFAULTS, "lr": 1e-3},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
 PAPER_AOI = {3: 2.6, 10: 1.9}
+
+
+def paper_aoi(b: SettingsBudget, u: int) -> float | None:
+    """The paper's average AoI at ``u`` UAVs where ``b`` trains on the paper's scenario (the
+    `paper` preset, no overrides), else None: the paper gives no AoI for other scenarios."""
+    return PAPER_AOI.get(u) if b.preset == "paper" and not b.scenario else None
 
 
 @dataclass(frozen=True)
@@ -96,6 +115,9 @@ class SettingsBudget(Budget):
     """Budget of ``learner-settings``."""
 
     preset: str = "paper"
+    #: Scenario fields to change from the preset (e.g. ``{"rate": 15e6, "duplex": "half"}``:
+    #: C = 50 clusters at U = 10); empty: the preset itself.
+    scenario: dict = field(default_factory=dict)
     instance_seed: int = 0
     uavs: tuple[int, ...] = (3, 10)
     methods: tuple[str, ...] = ("co-marl", "pco-marl", "d-marl")
@@ -120,6 +142,13 @@ class SettingsBudget(Budget):
     def validate(self) -> None:
         super().validate()
         check_methods(self.methods, allowed=("co-marl", "pco-marl", "d-marl"))
+        from aoi_opt.scenario import Scenario
+
+        try:  # every swarm size, so that a bad field or value fails now, not in every cell
+            for u in self.uavs:
+                Scenario.preset(self.preset, **{**self.scenario, "uavs": u})
+        except (AoiOptError, TypeError) as exc:  # TypeError: an unknown field
+            raise AoiOptError(f"budget scenario: {exc}") from None
         unknown = [c for c in self.candidates if c not in CANDIDATES]
         if unknown:
             raise AoiOptError(
@@ -132,10 +161,16 @@ class SettingsBudget(Budget):
         TrainConfig(episodes=self.episodes, envs=self.envs, eval_every=self.eval_every)
 
     def describe(self) -> str:
+        where = "".join(f", {k} = {v}" for k, v in self.scenario.items())
         return (
             f"episodes {self.episodes}, seeds {self.seeds}, evaluations every "
-            f"{self.eval_every} episodes on {self.eval_episodes}"
+            f"{self.eval_every} episodes on {self.eval_episodes}{where}"
         )
+
+    def instance(self, u: int) -> dict[str, Any]:
+        """Instance spec of the cells at ``u`` UAVs. The overrides go in only when given, so
+        that the cells of the preset itself keep their keys and records."""
+        return instance_spec(self.preset, self.instance_seed, **{**self.scenario, "uavs": u})
 
 
 class LearnerSettings(Study):
@@ -152,7 +187,7 @@ class LearnerSettings(Study):
         out = []
         for cand in b.candidates:
             for u in sorted(b.uavs, reverse=True):
-                inst = instance_spec(b.preset, b.instance_seed, uavs=u)
+                inst = b.instance(u)
                 for method in b.methods:
                     for s in range(b.seeds):
                         out.append(
@@ -208,7 +243,7 @@ class LearnerSettings(Study):
         md = [
             "## Learner settings",
             "",
-            f"Paper scenario preset `{b.preset}`, instance seed {b.instance_seed}; "
+            f"Scenario preset `{b.preset}`, instance seed {b.instance_seed}; "
             f"{b.describe()}. Final values: the final networks, mean ± 95% CI over the seeds; "
             "best: the lowest greedy evaluation, mean over seeds; job wall: the seeds trained "
             "together, wall clock and process CPU time (one thread per job: the CPU time is the wall "
@@ -238,7 +273,7 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
     )
     wall = summary(r["train_wall_s"] / 60 for r in res)
     cpu = summary(r.get("train_cpu_s", math.nan) / 60 for r in res)
-    target = PAPER_AOI.get(u)
+    target = paper_aoi(b, u)
     reach = [t for t in (_time_to(r, target) for r in res) if t is not None] if target else []
     reach_text = "n/a" if target is None else (
         f"{fmt(float(np.mean(reach)) / 60, 3)} ({len(reach)}/{len(res)})" if reach else f"- (0/{len(res)})"
@@ -260,7 +295,7 @@ def is_defaults(cand: str, b: SettingsBudget, u: int) -> bool:
     """Whether candidate ``cand`` trains with the defaults under budget ``b`` at ``u`` UAVs
     (every setting equal once the budget-following ones are filled in)."""
     train = {"episodes": b.episodes, "envs": b.envs}
-    inst = instance_spec(b.preset, b.instance_seed, uavs=u)
+    inst = b.instance(u)
     return learner_cell_params(train, CANDIDATES[cand], inst) == learner_cell_params(
         train, {}, inst
     )
@@ -295,8 +330,8 @@ def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, la
         for cand in b.candidates:
             res = runs.get((method, u, cand), [])
             plot_mean_curve(ax, [r.get("curve", {}) for r in res], metric, label=cand)
-        if metric == "eval_average_aoi" and u in PAPER_AOI:
-            ax.axhline(PAPER_AOI[u], color="k", ls="--", lw=1, label="paper (Co-MARL)")
+        if metric == "eval_average_aoi" and paper_aoi(b, u) is not None:
+            ax.axhline(paper_aoi(b, u), color="k", ls="--", lw=1, label="paper (Co-MARL)")
         ax.set_title(f"{METHODS[method].label}, U = {u}")
         ax.set_xlabel("training episodes")
         ax.set_ylabel(f"greedy {label}")

@@ -8,7 +8,7 @@ import pytest
 
 from aoi_opt.errors import AoiOptError
 from studies.base import StudyOptions, get_study, run_study
-from studies.learner_settings import _time_to, is_defaults
+from studies.learner_settings import _time_to, is_defaults, paper_aoi
 from studies.rekey import rekey_folder
 
 
@@ -73,6 +73,23 @@ def test_cells_write_out_the_settings_that_follow_the_budget(monkeypatch):
     monkeypatch.setattr(rl.config, "MAX_LEARNING_STARTS", 1000)
     moved = study.cells(budget)[0]
     assert moved.params["dqn"]["learning_starts"] == 1000 and moved.filename != cell.filename
+
+
+def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
+    study = get_study("learner-settings")
+    plain = study.cells(_paper_budget(candidates=("1/16 double p1-reward",)))[0]
+    # The preset's own cells keep the instance spec (and so the records) they had before.
+    assert plain.params["instance"] == {"preset": "paper", "overrides": {"uavs": 3}, "seed": 0}
+    half = _paper_budget(
+        candidates=("1/16 double p1-reward",), scenario={"rate": 15e6, "duplex": "half"}
+    )
+    cell = study.cells(half)[0]
+    assert cell.params["instance"]["overrides"] == {"rate": 15e6, "duplex": "half", "uavs": 3}
+    assert cell.filename != plain.filename
+    assert paper_aoi(_paper_budget(), 3) == 2.6 and paper_aoi(half, 3) is None
+    assert "duplex = half" in half.describe()
+    with pytest.raises(AoiOptError, match="budget scenario: .*'rate'"):
+        _paper_budget(scenario={"rate": -1.0})
 
 
 def test_the_defaults_are_marked_among_the_candidates():
