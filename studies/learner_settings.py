@@ -37,7 +37,7 @@ from .cells import Cell
 from .methods import METHODS, check_methods
 from .outputs import fmt, mark_quick, markdown_table, plot_mean_curve, save_figure, subplots
 from .stats import summary
-from .tasks import instance_spec
+from .tasks import instance_spec, spec_scenario
 
 __all__ = [
     "CANDIDATES",
@@ -142,11 +142,11 @@ class SettingsBudget(Budget):
     def validate(self) -> None:
         super().validate()
         check_methods(self.methods, allowed=("co-marl", "pco-marl", "d-marl"))
-        from aoi_opt.scenario import Scenario
-
-        try:  # every swarm size, so that a bad field or value fails now, not in every cell
+        if "uavs" in self.scenario:
+            raise AoiOptError("budget scenario: 'uavs' is set by the budget field uavs")
+        try:  # the cells' own scenarios, so that a bad field or value fails now, not in every cell
             for u in self.uavs:
-                Scenario.preset(self.preset, **{**self.scenario, "uavs": u})
+                spec_scenario(self.instance(u))
         except (AoiOptError, TypeError) as exc:  # TypeError: an unknown field
             raise AoiOptError(f"budget scenario: {exc}") from None
         unknown = [c for c in self.candidates if c not in CANDIDATES]
@@ -330,8 +330,9 @@ def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, la
         for cand in b.candidates:
             res = runs.get((method, u, cand), [])
             plot_mean_curve(ax, [r.get("curve", {}) for r in res], metric, label=cand)
-        if metric == "eval_average_aoi" and paper_aoi(b, u) is not None:
-            ax.axhline(paper_aoi(b, u), color="k", ls="--", lw=1, label="paper (Co-MARL)")
+        target = paper_aoi(b, u)
+        if metric == "eval_average_aoi" and target is not None:
+            ax.axhline(target, color="k", ls="--", lw=1, label="paper (Co-MARL)")
         ax.set_title(f"{METHODS[method].label}, U = {u}")
         ax.set_xlabel("training episodes")
         ax.set_ylabel(f"greedy {label}")

@@ -90,6 +90,8 @@ def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
     assert "duplex = half" in half.describe()
     with pytest.raises(AoiOptError, match="budget scenario: .*'rate'"):
         _paper_budget(scenario={"rate": -1.0})
+    with pytest.raises(AoiOptError, match="budget field uavs"):
+        _paper_budget(scenario={"uavs": 5})
 
 
 def test_the_defaults_are_marked_among_the_candidates():
