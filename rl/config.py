@@ -19,7 +19,9 @@ choice, made to learn well on the batched trainer and written down here:
   paper's budget of 100 000 episodes (6 million frames) B = 64 parallel episodes,
   ``updates_per_frame`` 1/16 (four gradient steps per batched frame on 128 transitions per
   learner, each transition replayed about 8 times: about 375 000 gradient steps) and
-  ``learning_starts`` 2 000 frames, at the paper's ``lr`` 1e-4; a short run (under 160 000
+  ``learning_starts`` 2 000 frames, at the paper's ``lr`` 1e-4; with more than 25 clusters
+  (the rate figure's low rates: C = 30 to 50) more steps per frame, 1/16 * (C / 25)^2
+  (:func:`min_updates_per_frame`: 1/4 at C = 50); a short run (under 160 000
   frames) plays at least 25 batches of episodes, takes about 10 000 gradient steps in all (at
   most one per frame), starts learning after a tenth of its frames and learns at ``lr`` 1e-3,
   so that 400 episodes of the small scenario learn too;
@@ -55,7 +57,7 @@ from aoi_opt.validate import as_float, as_int, as_list
 
 from .errors import RLConfigError
 
-__all__ = ["DQNConfig", "TrainConfig", "SCHEMES", "budget_defaults"]
+__all__ = ["DQNConfig", "TrainConfig", "SCHEMES", "budget_defaults", "min_updates_per_frame"]
 
 # Upper bounds, so that a setting can never ask for more memory than a machine holds (each
 # with the memory it implies): hidden layers of at most 4 096 units (a 4 096 x 4 096 layer is
@@ -259,6 +261,8 @@ MIN_BATCHES = 25
 MAX_DEFAULT_ENVS = 64
 SHORT_RUN_STEPS = 10_000
 MIN_UPDATES_PER_FRAME = 1 / 16
+#: Up to this many clusters the floor is MIN_UPDATES_PER_FRAME; above, it grows as (C / 25)^2.
+CLUSTERS_AT_FLOOR = 25
 MAX_LEARNING_STARTS = 2_000
 #: The paper's learning rate, and the one of short runs: runs of fewer than
 #: SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME = 160 000 frames, which take about 10 000 gradient
@@ -268,19 +272,40 @@ SHORT_RUN_LR = 1e-3
 SHORT_RUN_FRAMES = round(SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME)
 
 
+def min_updates_per_frame(clusters: int) -> float:
+    """The fewest gradient steps per training frame for a scenario of ``clusters`` clusters.
+
+    1/16 up to :data:`CLUSTERS_AT_FLOOR` = 25 clusters (the paper scenario has 12), then
+    growing with the square of the cluster count: 1/16 * (C / 25)^2, at most 1 (C = 30: 0.09,
+    C = 38: 0.144, C = 50: 1/4). Why: with many clusters the state (C ages) and each UAV's
+    action set (C clusters) grow, and at 1/16 the greedy policies of Co- and PCo-MARL settle
+    into two-cycles between recently served clusters while the TD loss grows as epsilon falls
+    (half duplex at 15 Mbps, C = 50, U = 10: average AoI 10.9-14.6 on 3 seeds at 5 000
+    episodes, against the random walk's 5.1). Probes at 5 000 episodes (one seed, PCo-MARL):
+    1/16 learns at C = 30 and below (AoI 2.72 against the random walk's 3.35), C = 38 at 1/8
+    (3.31 against 4.06), C = 50 at 1/4 (3.96 against 5.10).
+    """
+    c = int(clusters)
+    if c < 1:
+        raise RLConfigError("clusters", f"must be an integer >= 1, got {clusters!r}")
+    return min(1.0, MIN_UPDATES_PER_FRAME * max(1.0, (c / CLUSTERS_AT_FLOOR) ** 2))
+
+
 def budget_defaults(
-    config: TrainConfig, dqn: DQNConfig, horizon: int
+    config: TrainConfig, dqn: DQNConfig, horizon: int, clusters: int
 ) -> tuple[TrainConfig, DQNConfig]:
     """``config`` and ``dqn`` with every setting left at None filled in from the budget.
 
-    With ``F = episodes * horizon`` training frames (of one episode each):
+    With ``F = episodes * horizon`` training frames (of one episode each) on a scenario of
+    ``clusters`` clusters, and ``m`` = :func:`min_updates_per_frame` (``clusters``), 1/16 up to
+    25 clusters:
 
     * ``envs`` B = min(64, episodes // 25), at least 1: a short run plays at least 25 batches
       of episodes, so that the policy that collects the data improves between them;
-    * ``updates_per_frame`` = min(1, max(1/16, 10 000 / F)): a run of 160 000 frames or more
-      (the paper's: 6 million) takes 1/16 gradient step per frame; a shorter one takes about
-      10 000 steps in all, at most one per frame (400 episodes of the small scenario, 4 800
-      frames: 1 per frame);
+    * ``updates_per_frame`` = min(1, max(m, 10 000 / F)): a run of 160 000 frames or more
+      (the paper's: 6 million) takes m gradient steps per frame (1/16 on the paper
+      scenario); a shorter one takes about 10 000 steps in all, at most one per frame (400
+      episodes of the small scenario, 4 800 frames: 1 per frame);
     * ``learning_starts`` = min(2 000, F // 10), at least 1: a short run starts learning after a
       tenth of its frames;
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
@@ -296,7 +321,7 @@ def budget_defaults(
     changes = {}
     if dqn.updates_per_frame is None:
         changes["updates_per_frame"] = min(
-            1.0, max(MIN_UPDATES_PER_FRAME, SHORT_RUN_STEPS / frames)
+            1.0, max(min_updates_per_frame(clusters), SHORT_RUN_STEPS / frames)
         )
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))

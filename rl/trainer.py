@@ -187,7 +187,10 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         self.seeds = seeds
         # Settings left at None follow the budget; the filled-in values are what is stored.
         config, self.dqn = budget_defaults(
-            config, dqn if dqn is not None else DQNConfig(), instance.scenario.horizon
+            config,
+            dqn if dqn is not None else DQNConfig(),
+            instance.scenario.horizon,
+            instance.scenario.n_clusters,
         )
         several = len(seeds) > 1
         self.runs = [_SeedRun(self._seed_config(config, x, several), config.envs) for x in seeds]

@@ -106,8 +106,8 @@ def learner_cell_params(
     ``dqn`` holds every :class:`rl.config.DQNConfig` field (the defaults with ``changes``
     applied) and ``train`` the given :class:`rl.config.TrainConfig` fields, with the settings
     that follow the budget (``envs``, ``updates_per_frame``, ``learning_starts``) filled in as
-    the trainer fills them in (:func:`rl.config.budget_defaults`, for the horizon of
-    ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key says what it trains
+    the trainer fills them in (:func:`rl.config.budget_defaults`, for the horizon and the
+    cluster count of ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key says what it trains
     with: when a default or a budget rule changes, the cells it changes get new keys and run
     again instead of passing an old record off as new.
     """
@@ -115,9 +115,12 @@ def learner_cell_params(
 
     from .tasks import spec_scenario
 
-    horizon = spec_scenario(instance).horizon
+    scenario = spec_scenario(instance)
     config, dqn = budget_defaults(
-        TrainConfig(**train), DQNConfig.from_dict(dict(changes or {})), horizon
+        TrainConfig(**train),
+        DQNConfig.from_dict(dict(changes or {})),
+        scenario.horizon,
+        scenario.n_clusters,
     )
     return {"train": {**train, "envs": config.envs}, "dqn": dqn.to_dict()}
 

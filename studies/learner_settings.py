@@ -98,6 +98,10 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # times the step size.
     "1/4 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 4},
     "1/16 double p1-reward lr 1e-3": {**_P1_DEFAULTS, "lr": 1e-3},
+    # The one candidate that leaves the steps per frame to the budget rule (1/16 up to 25
+    # clusters, (C / 25)^2 times more above: rl.config.min_updates_per_frame), to check that
+    # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
+    "size-following double p1-reward": {"double": True, "reward": "p1"},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
@@ -121,7 +125,11 @@ class SettingsBudget(Budget):
     instance_seed: int = 0
     uavs: tuple[int, ...] = (3, 10)
     methods: tuple[str, ...] = ("co-marl", "pco-marl", "d-marl")
-    candidates: tuple[str, ...] = tuple(CANDIDATES)
+    #: Every candidate but the size-following one, which on the paper scenario (12 clusters)
+    #: trains exactly as "1/16 double p1-reward" does.
+    candidates: tuple[str, ...] = tuple(
+        c for c in CANDIDATES if c != "size-following double p1-reward"
+    )
     seeds: int = 3
     episodes: int = 100_000
     envs: int = 64

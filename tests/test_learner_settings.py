@@ -97,6 +97,12 @@ def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
 def test_the_defaults_are_marked_among_the_candidates():
     budget = _paper_budget()
     assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == ["1/16 double p1-reward"]
+    # With 50 clusters (half duplex, 15 Mbps) the steps per frame follow the cluster count.
+    names = ("1/16 double p1-reward", "1/4 double p1-reward", "size-following double p1-reward")
+    many = _paper_budget(candidates=names, scenario={"rate": 15e6, "duplex": "half"})
+    assert [c for c in names if is_defaults(c, many, 3)] == list(names[1:])
+    cell = get_study("learner-settings").cells(many)[-1]
+    assert cell.params["dqn"]["updates_per_frame"] == 1 / 4
 
 
 def test_legacy_records_move_to_their_written_out_keys(tmp_path):

@@ -13,7 +13,7 @@ import rl_setup
 import torch
 
 from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.config import DQNConfig, TrainConfig, budget_defaults
+from rl.config import DQNConfig, TrainConfig, budget_defaults, min_updates_per_frame
 from rl.errors import CheckpointError, RLConfigError
 from rl.trainer import METRIC_FIELDS, Trainer
 
@@ -200,24 +200,42 @@ def test_bad_checkpoints_and_settings_are_refused(tmp_path):
         DQNConfig.from_dict({"nope": 1})
 
 
+def test_steps_per_frame_grow_with_the_cluster_count_above_25():
+    # 1/16 up to 25 clusters (every paper-scenario setting unchanged), then (C / 25)^2 times more.
+    assert [min_updates_per_frame(c) for c in (1, 12, 25)] == [1 / 16] * 3
+    assert min_updates_per_frame(50) == 1 / 4
+    assert min_updates_per_frame(30) == pytest.approx(0.09)
+    assert min_updates_per_frame(38) == pytest.approx(0.1444)
+    assert min_updates_per_frame(1_000) == 1.0
+    with pytest.raises(RLConfigError, match="clusters"):
+        min_updates_per_frame(0)
+    # At the paper's budget the floor is what a long run takes; a short run takes more anyway.
+    many = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=50)
+    assert many[1].updates_per_frame == 1 / 4
+    short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=50)
+    assert short[1].updates_per_frame == 1.0
+
+
 def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
-    paper = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60)
+    paper = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=12)
     assert (paper[0].envs, paper[1].updates_per_frame, paper[1].learning_starts) == (
         64,
         1 / 16,
         2_000,
     )
     assert paper[1].lr == 1e-4  # the paper's rate from 160 000 frames on
-    short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12)
+    short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=12)
     assert (short[0].envs, short[1].updates_per_frame, short[1].learning_starts) == (16, 1.0, 480)
     assert short[1].lr == 1e-3
-    middle = budget_defaults(TrainConfig(episodes=2_000), DQNConfig(), horizon=12)
+    middle = budget_defaults(TrainConfig(episodes=2_000), DQNConfig(), horizon=12, clusters=12)
     assert middle[1].updates_per_frame == pytest.approx(10_000 / 24_000)
-    edge = budget_defaults(TrainConfig(episodes=16_000), DQNConfig(), horizon=10)  # 160 000
-    below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10)
+    edge = budget_defaults(
+        TrainConfig(episodes=16_000), DQNConfig(), horizon=10, clusters=12
+    )  # 160 000
+    below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10, clusters=12)
     assert (edge[1].lr, edge[1].updates_per_frame, below[1].lr) == (1e-4, 1 / 16, 1e-3)
     given = DQNConfig(updates_per_frame=0.5, learning_starts=7, lr=3e-4)
-    assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12) == (
+    assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12) == (
         TrainConfig(episodes=400, envs=3),
         given,
     )
