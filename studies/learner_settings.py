@@ -169,7 +169,10 @@ class SettingsBudget(Budget):
         TrainConfig(episodes=self.episodes, envs=self.envs, eval_every=self.eval_every)
 
     def describe(self) -> str:
-        where = "".join(f", {k} = {v}" for k, v in self.scenario.items())
+        where = "".join(
+            f", rate = {v / 1e6:g} Mbps" if k == "rate" else f", {k} = {v}"
+            for k, v in self.scenario.items()
+        )
         return (
             f"episodes {self.episodes}, seeds {self.seeds}, evaluations every "
             f"{self.eval_every} episodes on {self.eval_episodes}{where}"

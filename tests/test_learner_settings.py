@@ -87,7 +87,7 @@ def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
     assert cell.params["instance"]["overrides"] == {"rate": 15e6, "duplex": "half", "uavs": 3}
     assert cell.filename != plain.filename
     assert paper_aoi(_paper_budget(), 3) == 2.6 and paper_aoi(half, 3) is None
-    assert "duplex = half" in half.describe()
+    assert "rate = 15 Mbps, duplex = half" in half.describe()
     with pytest.raises(AoiOptError, match="budget scenario: .*'rate'"):
         _paper_budget(scenario={"rate": -1.0})
     with pytest.raises(AoiOptError, match="budget field uavs"):
