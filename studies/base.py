@@ -107,9 +107,9 @@ def learner_cell_params(
     applied) and ``train`` the given :class:`rl.config.TrainConfig` fields, with the settings
     that follow the budget (``envs``, ``updates_per_frame``, ``learning_starts``) filled in as
     the trainer fills them in (:func:`rl.config.budget_defaults`, for the horizon and the
-    cluster count of ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key says what it trains
-    with: when a default or a budget rule changes, the cells it changes get new keys and run
-    again instead of passing an old record off as new.
+    cluster count of ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key
+    says what it trains with: when a default or a budget rule changes, the cells it changes get
+    new keys and run again instead of passing an old record off as new.
     """
     from rl.config import DQNConfig, TrainConfig, budget_defaults
 

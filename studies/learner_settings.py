@@ -52,6 +52,9 @@ __all__ = [
 #: What the study made the defaults: 1/16 step per frame, Double DQN, the P1 reward.
 _P1_DEFAULTS: dict[str, Any] = {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"}
 
+#: The candidate that leaves the steps per frame to the budget rule (see CANDIDATES).
+SIZE_FOLLOWING = "size-following double p1-reward"
+
 #: Candidate DQN settings: name -> :class:`rl.config.DQNConfig` fields changed from the defaults.
 #: Each names every setting it stands for (``double``, the steps per frame and the reward too),
 #: so that a candidate keeps its meaning when a default changes. ``1/64`` is the defaults before
@@ -101,7 +104,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # The one candidate that leaves the steps per frame to the budget rule (1/16 up to 25
     # clusters, (C / 25)^2 times more above: rl.config.min_updates_per_frame), to check that
     # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
-    "size-following double p1-reward": {"double": True, "reward": "p1"},
+    SIZE_FOLLOWING: {"double": True, "reward": "p1"},
 }
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
@@ -127,9 +130,7 @@ class SettingsBudget(Budget):
     methods: tuple[str, ...] = ("co-marl", "pco-marl", "d-marl")
     #: Every candidate but the size-following one, which on the paper scenario (12 clusters)
     #: trains exactly as "1/16 double p1-reward" does.
-    candidates: tuple[str, ...] = tuple(
-        c for c in CANDIDATES if c != "size-following double p1-reward"
-    )
+    candidates: tuple[str, ...] = tuple(c for c in CANDIDATES if c != SIZE_FOLLOWING)
     seeds: int = 3
     episodes: int = 100_000
     envs: int = 64
