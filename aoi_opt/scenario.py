@@ -177,6 +177,12 @@ class Scenario:
         return -(-self.devices // self.cluster_size)
 
     @property
+    def least_aoi_term(self) -> float:
+        """The smallest AoI term a frame can have, every device at age 1: ``sum_d theta_d``
+        (1 for the default weights 1/D). Average AoI and P1 are never below it."""
+        return 1.0 if self.weights is None else float(math.fsum(self.weights))
+
+    @property
     def n_cells(self) -> int:
         return self.grid_x * self.grid_y
 

@@ -339,9 +339,10 @@ def _curves(runs, b: SettingsBudget, out_dir: Path, quick: bool, metric: str, la
     panels = [(m, u) for u in b.uavs for m in b.methods]
     fig, axes = subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4), squeeze=False)
     for ax, (method, u) in zip(axes[0], panels, strict=True):
+        floor = spec_scenario(b.instance(u)).least_aoi_term
         for cand in b.candidates:
             res = runs.get((method, u, cand), [])
-            plot_mean_curve(ax, [r.get("curve", {}) for r in res], metric, label=cand)
+            plot_mean_curve(ax, [r.get("curve", {}) for r in res], metric, floor, label=cand)
         target = paper_aoi(b, u)
         if metric == "eval_average_aoi" and target is not None:
             ax.axhline(target, color="k", ls="--", lw=1, label="paper (Co-MARL)")

@@ -156,9 +156,14 @@ def subplots(nrows: int = 1, ncols: int = 1, figsize=None, **kwargs):
     return fig, fig.subplots(nrows, ncols, **kwargs)
 
 
-def plot_mean_curve(ax, curves: Sequence[dict], metric: str, **line_kwargs):
+def plot_mean_curve(ax, curves: Sequence[dict], metric: str, floor: float | None = None,
+                    **line_kwargs):  # fmt: skip
     """Draw the mean over ``curves`` of ``metric`` against ``eval_episodes``, with the 95%
     confidence band of the mean where there are two or more; return the line, or None.
+
+    ``floor`` (optional) is the least value the metric can take (for average AoI and P1,
+    :attr:`aoi_opt.scenario.Scenario.least_aoi_term`): the band is cut there, since with few
+    seeds the t-interval reaches below what any policy can score.
 
     ``curves`` are learners' training curves (``result["curve"]`` of a learner cell: lists
     ``eval_episodes`` and ``metric``, one entry per greedy evaluation); curves of different
@@ -174,7 +179,8 @@ def plot_mean_curve(ax, curves: Sequence[dict], metric: str, **line_kwargs):
     line = ax.plot(x, mean, **line_kwargs)[0]
     if len(curves) > 1:
         ci = np.array([mean_ci(y[:, i])[1] for i in range(n)])
-        ax.fill_between(x, mean - ci, mean + ci, color=line.get_color(), alpha=0.2, lw=0)
+        low = mean - ci if floor is None else np.maximum(mean - ci, floor)
+        ax.fill_between(x, low, mean + ci, color=line.get_color(), alpha=0.2, lw=0)
     return line
 
 

@@ -313,6 +313,10 @@ class _Sweep(Study):
         if not curves:
             return []
         keys = sorted({key for key, _ in curves}, key=self._order(budget))
+        floor = min(
+            Scenario.preset(budget.preset, **overrides).least_aoi_term
+            for _, overrides, _ in self.settings(budget)
+        )
         rows = [
             (title, filt, metric, ylabel)
             for title, filt in self.panels(budget)
@@ -329,8 +333,8 @@ class _Sweep(Study):
             for ax, name in zip(row, learners, strict=True):
                 for j, key in enumerate(shown):
                     color = cmap(0.9 * j / max(1, len(shown) - 1))
-                    plot_mean_curve(ax, curves.get((key, name), []), metric, color=color,
-                                    label=self._point_label(key))  # fmt: skip
+                    plot_mean_curve(ax, curves.get((key, name), []), metric, floor,
+                                    color=color, label=self._point_label(key))  # fmt: skip
                 ax.set_yscale("log")  # points of the x-axis differ by several times in P1
                 low, high = ax.get_ylim()
                 ax.yaxis.set_major_formatter(StrMethodFormatter("{x:g}"))

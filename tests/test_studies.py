@@ -413,3 +413,33 @@ def test_plot_mean_curve_averages_the_common_evaluations_with_a_band():
     ys = band.get_paths()[0].vertices[:, 1]
     assert ys.min() == pytest.approx(4.0 - half) and ys.max() == pytest.approx(5.0 + half)
     assert plot_mean_curve(ax, curves[2:], "eval_objective") is None
+
+
+def test_plot_mean_curve_cuts_the_band_at_the_floor_only_below_it():
+    from studies.outputs import plot_mean_curve, subplots
+
+    _, axes = subplots(1, 1, squeeze=False)
+    ax = axes[0][0]
+    curves = [
+        {"eval_episodes": [10, 20], "eval_average_aoi": [1.1, 4.0]},
+        {"eval_episodes": [10, 20], "eval_average_aoi": [3.1, 4.2]},
+    ]
+    plot_mean_curve(ax, curves, "eval_average_aoi", floor=1.0)
+    (band,) = ax.collections
+    ys = band.get_paths()[0].vertices[:, 1]
+    t = 12.706204736 / np.sqrt(2)  # t(0.975, 1) / sqrt(n)
+    first, second = t * np.std([1.1, 3.1], ddof=1), t * np.std([4.0, 4.2], ddof=1)
+    # at 10 episodes the lower edge (2.1 - 12.7) is cut at 1 and the upper one is not; at 20
+    # episodes the band (4.1 -/+ 1.27) lies above 1, untouched
+    assert ys.min() == pytest.approx(1.0)
+    assert ys.max() == pytest.approx(2.1 + first)
+    assert np.isclose(ys, 4.1 - second).any() and np.isclose(ys, 4.1 + second).any()
+
+
+def test_least_aoi_term_is_the_sum_of_the_weights():
+    from aoi_opt.scenario import Scenario
+
+    assert Scenario.preset("small").least_aoi_term == 1.0
+    s = Scenario.preset("small")
+    weighted = Scenario.preset("small", weights=tuple([0.5] * s.devices))
+    assert weighted.least_aoi_term == pytest.approx(0.5 * s.devices)
