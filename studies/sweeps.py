@@ -254,8 +254,17 @@ class _Sweep(Study):
         ]
         return StudyReport("\n".join(md), table, files, [])
 
+    def _least_value(self, budget) -> float:
+        """The least average AoI or P1 any policy can score at any point of the sweep: where the
+        bands of the mean over seeds are cut (with two seeds the t-band is 12.7 s / sqrt(2))."""
+        return min(
+            Scenario.preset(budget.preset, **overrides).least_aoi_term
+            for _, overrides, _ in self.settings(budget)
+        )
+
     def _figure(self, points, budget, out_dir, quick, metric, stem, ylabel) -> list[Path]:
         panels = self.panels(budget)
+        floor = self._least_value(budget)
         fig, axes = subplots(
             1, len(panels), figsize=(5.6 * len(panels), 4.4), sharey=True, squeeze=False
         )
@@ -276,10 +285,11 @@ class _Sweep(Study):
                     continue
                 ax.plot(xs, mean, color=m.color, marker=m.marker, ls=m.linestyle, label=label, ms=5)
                 if np.any(np.isfinite(lo)):
+                    lo = np.maximum(lo, floor)  # nan (one seed) stays nan
                     ax.fill_between(xs, lo, hi, color=m.color, alpha=0.18, lw=0)
             if metric == "average_aoi" and _paper_setting(budget):
                 self._mark_paper(ax, filt, budget)
-            ax.set_ylim(bottom=0.0)  # AoI and P1 are positive; a wide band is cut at 0
+            ax.set_ylim(bottom=0.0)
             ax.set_title(title)
             ax.set_xlabel(self.x_label)
             ax.grid(alpha=0.3)
@@ -313,10 +323,7 @@ class _Sweep(Study):
         if not curves:
             return []
         keys = sorted({key for key, _ in curves}, key=self._order(budget))
-        floor = min(
-            Scenario.preset(budget.preset, **overrides).least_aoi_term
-            for _, overrides, _ in self.settings(budget)
-        )
+        floor = self._least_value(budget)
         rows = [
             (title, filt, metric, ylabel)
             for title, filt in self.panels(budget)

@@ -443,3 +443,31 @@ def test_least_aoi_term_is_the_sum_of_the_weights():
     s = Scenario.preset("small")
     weighted = Scenario.preset("small", weights=tuple([0.5] * s.devices))
     assert weighted.least_aoi_term == pytest.approx(0.5 * s.devices)
+
+
+def test_sweep_figure_cuts_the_seed_band_at_the_least_aoi(tmp_path, monkeypatch):
+    import studies.sweeps as sweeps
+
+    study = get_study("fig-uavs")
+    budget = study.budget_class.resolve(StudyOptions(quick=True, seeds=2, budget=(
+        ("preset", "tiny"), ("uavs", [2]), ("methods", ["random-walk"]))))  # fmt: skip
+    records = [
+        {
+            "status": "ok",
+            "result": {"objective": 1.5 + s, "average_aoi": 1.1 + 2 * s},
+            "params": {
+                "method": "random-walk",
+                "instance": {"preset": "tiny", "seed": s},
+                "tags": {"uavs": 2, "instance_seed": s},
+            },
+        }  # fmt: skip
+        for s in (0, 1)
+    ]
+    figures = []
+    monkeypatch.setattr(sweeps, "save_figure", lambda fig, out, stem: figures.append(fig) or [])
+    study._figure(sweeps._collect(records, "uavs"), budget, tmp_path, True, "average_aoi",
+                  "fig-uavs", "average AoI")  # fmt: skip
+    (band,) = figures[0].axes[0].collections
+    ys = band.get_paths()[0].vertices[:, 1]
+    half = 12.706204736 * np.std([1.1, 3.1], ddof=1) / np.sqrt(2)  # 2.1 -/+ 12.7: below 1
+    assert ys.min() == pytest.approx(1.0) and ys.max() == pytest.approx(2.1 + half)
