@@ -439,8 +439,8 @@ def test_plot_mean_curve_cuts_the_band_at_the_floor_only_below_it():
 def test_least_aoi_term_is_the_sum_of_the_weights():
     from aoi_opt.scenario import Scenario
 
-    assert Scenario.preset("small").least_aoi_term == 1.0
     s = Scenario.preset("small")
+    assert s.least_aoi_term == 1.0
     weighted = Scenario.preset("small", weights=tuple([0.5] * s.devices))
     assert weighted.least_aoi_term == pytest.approx(0.5 * s.devices)
 
@@ -460,7 +460,7 @@ def test_sweep_figure_cuts_the_seed_band_at_the_least_aoi(tmp_path, monkeypatch)
                 "instance": {"preset": "tiny", "seed": s},
                 "tags": {"uavs": 2, "instance_seed": s},
             },
-        }  # fmt: skip
+        }
         for s in (0, 1)
     ]
     figures = []
