@@ -4,8 +4,9 @@
 Adam with learning rate 1e-4, gamma = 0.99 and the MSE loss; everything else is this project's
 choice, made to learn well on the batched trainer and written down here:
 
-* ``replay_size`` 100 000 frames per learner, ``batch_size`` 128, Double DQN targets
-  (``double``);
+* ``replay_size`` 100 000 frames per learner (more with over 25 clusters, as the steps per
+  frame grow: :func:`default_replay_size`, 400 000 at C = 50), ``batch_size`` 128, Double DQN
+  targets (``double``);
 * ``reward`` 'p1': each UAV's own service powers weighed as P1 weighs them (zeta / D), not as
   eq. (Reward) does (zeta / D_c, C times more: 12 on the paper scenario; ``reward='paper'``
   gives the paper's reward back). Each UAV's reward is then -(P1 stage cost) up to the other
@@ -57,7 +58,14 @@ from aoi_opt.validate import as_float, as_int, as_list
 
 from .errors import RLConfigError
 
-__all__ = ["DQNConfig", "TrainConfig", "SCHEMES", "budget_defaults", "min_updates_per_frame"]
+__all__ = [
+    "DQNConfig",
+    "TrainConfig",
+    "SCHEMES",
+    "budget_defaults",
+    "min_updates_per_frame",
+    "default_replay_size",
+]
 
 # Upper bounds, so that a setting can never ask for more memory than a machine holds (each
 # with the memory it implies): hidden layers of at most 4 096 units (a 4 096 x 4 096 layer is
@@ -121,7 +129,9 @@ class DQNConfig(_Config):
     huber_delta: float = _f(1.0, "Huber loss threshold, in scaled reward units")
     double: bool = _f(True, "Double DQN targets (online arg-max, target value)")
     n_step: int = _f(1, "return length: n-step TD targets (1: one-step, the paper)")
-    replay_size: int = _f(100_000, "replay capacity, frames per learner")
+    replay_size: int | None = _f(
+        None, "replay capacity, frames per learner (none: from the cluster count)", int
+    )
     batch_size: int = _f(128, "transitions per learner per gradient step")
     learning_starts: int | None = _f(
         None, "frames stored before the first gradient step (none: from the budget)", int
@@ -167,7 +177,8 @@ class DQNConfig(_Config):
         object.__setattr__(self, "gamma", gamma)
         _choice(self, "loss", ("mse", "huber"))
         _choice(self, "target_update", ("hard", "soft"))
-        _int_at_least(self, "replay_size", 1, MAX_REPLAY)
+        if self.replay_size is not None:
+            _int_at_least(self, "replay_size", 1, MAX_REPLAY)
         _int_at_least(self, "batch_size", 1, MAX_REPLAY)
         if self.learning_starts is not None:
             _int_at_least(self, "learning_starts", 1)
@@ -264,6 +275,9 @@ MIN_UPDATES_PER_FRAME = 1 / 16
 #: Up to this many clusters the floor is MIN_UPDATES_PER_FRAME; above, it grows as (C / 25)^2.
 CLUSTERS_AT_FLOOR = 25
 MAX_LEARNING_STARTS = 2_000
+#: Replay capacity (frames per learner) up to CLUSTERS_AT_FLOOR clusters; above, it grows as
+#: the floor of the steps per frame does.
+REPLAY_AT_FLOOR = 100_000
 #: The paper's learning rate, and the one of short runs: runs of fewer than
 #: SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME = 160 000 frames, which take about 10 000 gradient
 #: steps in all (at 1e-4 the networks barely move in so few steps).
@@ -291,6 +305,27 @@ def min_updates_per_frame(clusters: int) -> float:
     return min(1.0, MIN_UPDATES_PER_FRAME * max(1.0, (c / CLUSTERS_AT_FLOOR) ** 2))
 
 
+def default_replay_size(clusters: int) -> int:
+    """Replay capacity, frames per learner, for a scenario of ``clusters`` clusters.
+
+    100 000 up to :data:`CLUSTERS_AT_FLOOR` = 25 clusters, then as many times more as
+    :func:`min_updates_per_frame` takes steps: 100 000 * (C / 25)^2 (C = 30: 144 000, C = 38:
+    231 040, C = 50: 400 000), at most :data:`MAX_REPLAY`. Why: at the steps of C = 50 (1/4
+    per frame) a replay of 100 000 frames holds the last 1 700 episodes only, and once epsilon
+    nears its floor the TD loss takes off and the policies collapse (half duplex at 15 Mbps,
+    U = 10, training seed 0, 20 000 episodes, ``python -m studies.divergence``): PCo-MARL's
+    loss passed 3 times its lowest (0.0032) at episode 9 536 and reached 1.5 by 11 392, its
+    training average AoI rose from 4.10 to 6.8 and its greedy AoI was 14.4 at 10 000;
+    Co-MARL's loss passed 3 times its lowest (0.0018) at 13 120, its AoI rose from 3.81. With
+    400 000 frames (the last 6 700 episodes) PCo-MARL's loss never did (0.0024 at the end) and
+    its greedy AoI ended at 3.59 (random walk 5.13, greedy planner 2.97). A target network
+    updated four times less often (every 1 000 steps) did not help: onset at 10 560. The
+    runs: ``results/fig-rate-diag/``.
+    """
+    scale = min_updates_per_frame(clusters) / MIN_UPDATES_PER_FRAME
+    return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
+
+
 def budget_defaults(
     config: TrainConfig, dqn: DQNConfig, horizon: int, clusters: int
 ) -> tuple[TrainConfig, DQNConfig]:
@@ -308,6 +343,8 @@ def budget_defaults(
       episodes of the small scenario, 4 800 frames: 1 per frame);
     * ``learning_starts`` = min(2 000, F // 10), at least 1: a short run starts learning after a
       tenth of its frames;
+    * ``replay_size`` = :func:`default_replay_size` (``clusters``): 100 000 frames up to 25
+      clusters, 100 000 * (C / 25)^2 above;
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
       400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
       robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
@@ -323,6 +360,8 @@ def budget_defaults(
         changes["updates_per_frame"] = min(
             1.0, max(min_updates_per_frame(clusters), SHORT_RUN_STEPS / frames)
         )
+    if dqn.replay_size is None:
+        changes["replay_size"] = default_replay_size(clusters)
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
     if dqn.lr is None:

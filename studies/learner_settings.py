@@ -52,8 +52,10 @@ __all__ = [
 #: What the study made the defaults: 1/16 step per frame, Double DQN, the P1 reward.
 _P1_DEFAULTS: dict[str, Any] = {"updates_per_frame": 1 / 16, "double": True, "reward": "p1"}
 
-#: The candidate that leaves the steps per frame to the budget rule (see CANDIDATES).
+#: The candidate that leaves the steps per frame to the budget rule, and the one that leaves
+#: the replay to it too (see CANDIDATES).
 SIZE_FOLLOWING = "size-following double p1-reward"
+SIZE_FOLLOWING_REPLAY = "size-following replay double p1-reward"
 
 #: Candidate DQN settings: name -> :class:`rl.config.DQNConfig` fields changed from the defaults.
 #: Each names every setting it stands for (``double``, the steps per frame and the reward too),
@@ -101,11 +103,18 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # times the step size.
     "1/4 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 4},
     "1/16 double p1-reward lr 1e-3": {**_P1_DEFAULTS, "lr": 1e-3},
-    # The one candidate that leaves the steps per frame to the budget rule (1/16 up to 25
+    # The candidate that leaves the steps per frame to the budget rule (1/16 up to 25
     # clusters, (C / 25)^2 times more above: rl.config.min_updates_per_frame), to check that
     # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
     SIZE_FOLLOWING: {"double": True, "reward": "p1"},
 }
+# Every candidate above was run with a replay of 100 000 frames, the default before the replay
+# grew with the cluster count (rl.config.default_replay_size); naming it keeps their meaning
+# and their records' keys. The last candidate leaves the steps and the replay to the budget:
+# the defaults at every cluster count.
+for _settings in CANDIDATES.values():
+    _settings.setdefault("replay_size", 100_000)
+CANDIDATES[SIZE_FOLLOWING_REPLAY] = {"double": True, "reward": "p1"}
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
 PAPER_AOI = {3: 2.6, 10: 1.9}
@@ -128,9 +137,11 @@ class SettingsBudget(Budget):
     instance_seed: int = 0
     uavs: tuple[int, ...] = (3, 10)
     methods: tuple[str, ...] = ("co-marl", "pco-marl", "d-marl")
-    #: Every candidate but the size-following one, which on the paper scenario (12 clusters)
-    #: trains exactly as "1/16 double p1-reward" does.
-    candidates: tuple[str, ...] = tuple(c for c in CANDIDATES if c != SIZE_FOLLOWING)
+    #: Every candidate but the size-following ones, which on the paper scenario (12 clusters)
+    #: train exactly as "1/16 double p1-reward" does.
+    candidates: tuple[str, ...] = tuple(
+        c for c in CANDIDATES if c not in (SIZE_FOLLOWING, SIZE_FOLLOWING_REPLAY)
+    )
     seeds: int = 3
     episodes: int = 100_000
     envs: int = 64

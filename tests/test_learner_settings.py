@@ -97,12 +97,19 @@ def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
 def test_the_defaults_are_marked_among_the_candidates():
     budget = _paper_budget()
     assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == ["1/16 double p1-reward"]
-    # With 50 clusters (half duplex, 15 Mbps) the steps per frame follow the cluster count.
-    names = ("1/16 double p1-reward", "1/4 double p1-reward", "size-following double p1-reward")
+    # On the paper scenario (12 clusters) both size-following candidates are the defaults too.
+    follow = ("size-following double p1-reward", "size-following replay double p1-reward")
+    assert all(is_defaults(c, budget, 3) for c in follow)
+    # With 50 clusters (half duplex, 15 Mbps) the steps per frame and the replay follow the
+    # cluster count; the candidates that name the replay of 100 000 frames keep it.
+    names = ("1/16 double p1-reward", "1/4 double p1-reward", *follow)
     many = _paper_budget(candidates=names, scenario={"rate": 15e6, "duplex": "half"})
-    assert [c for c in names if is_defaults(c, many, 3)] == list(names[1:])
-    cell = get_study("learner-settings").cells(many)[-1]
-    assert cell.params["dqn"]["updates_per_frame"] == 1 / 4
+    assert [c for c in names if is_defaults(c, many, 3)] == [follow[1]]
+    cells = {
+        c.key.split("/")[0]: c.params["dqn"] for c in get_study("learner-settings").cells(many)
+    }
+    steps = [(d["updates_per_frame"], d["replay_size"]) for d in cells.values()]
+    assert steps == [(1 / 16, 100_000), (1 / 4, 100_000), (1 / 4, 100_000), (1 / 4, 400_000)]
 
 
 def test_legacy_records_move_to_their_written_out_keys(tmp_path):

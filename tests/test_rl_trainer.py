@@ -13,7 +13,13 @@ import rl_setup
 import torch
 
 from rl.checkpoint import load_checkpoint, save_checkpoint
-from rl.config import DQNConfig, TrainConfig, budget_defaults, min_updates_per_frame
+from rl.config import (
+    DQNConfig,
+    TrainConfig,
+    budget_defaults,
+    default_replay_size,
+    min_updates_per_frame,
+)
 from rl.errors import CheckpointError, RLConfigError
 from rl.trainer import METRIC_FIELDS, Trainer
 
@@ -216,6 +222,21 @@ def test_steps_per_frame_grow_with_the_cluster_count_above_25():
     assert short[1].updates_per_frame == 1.0
 
 
+def test_the_replay_grows_with_the_steps_above_25_clusters():
+    # 100 000 frames up to 25 clusters (every paper-scenario record keeps its key), then as the
+    # floor of the steps per frame grows; the size alone sets it, not the budget.
+    assert [default_replay_size(c) for c in (1, 12, 25)] == [100_000] * 3
+    assert [default_replay_size(c) for c in (30, 38, 50)] == [144_000, 231_040, 400_000]
+    assert default_replay_size(10**6) == 1_600_000  # steps capped at 1 per frame
+    for episodes in (400, 100_000):
+        _, dqn = budget_defaults(TrainConfig(episodes=episodes), DQNConfig(), 60, clusters=50)
+        assert dqn.replay_size == 400_000
+    given = budget_defaults(TrainConfig(), DQNConfig(replay_size=500), 60, clusters=50)[1]
+    assert given.replay_size == 500
+    with pytest.raises(RLConfigError, match="replay_size"):
+        DQNConfig(replay_size=0)
+
+
 def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     paper = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=12)
     assert (paper[0].envs, paper[1].updates_per_frame, paper[1].learning_starts) == (
@@ -234,7 +255,7 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     )  # 160 000
     below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10, clusters=12)
     assert (edge[1].lr, edge[1].updates_per_frame, below[1].lr) == (1e-4, 1 / 16, 1e-3)
-    given = DQNConfig(updates_per_frame=0.5, learning_starts=7, lr=3e-4)
+    given = DQNConfig(updates_per_frame=0.5, learning_starts=7, lr=3e-4, replay_size=900)
     assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12) == (
         TrainConfig(episodes=400, envs=3),
         given,

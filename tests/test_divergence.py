@@ -1,0 +1,41 @@
+import csv
+
+import pytest
+
+from rl.train_metrics import METRIC_FIELDS
+from studies.divergence import main, summarise
+
+
+def _write(path, losses, aois, evals=None):
+    evals = evals or {}
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=METRIC_FIELDS)
+        w.writeheader()
+        for i, (loss, aoi) in enumerate(zip(losses, aois, strict=True)):
+            e = 64 * (i + 1)
+            row = dict.fromkeys(METRIC_FIELDS, "")
+            row.update(episodes=e, loss=loss, train_average_aoi=aoi)
+            if e in evals:
+                row["eval_average_aoi"] = evals[e]
+            w.writerow(row)
+
+
+def test_the_onset_is_the_first_row_past_the_loss_minimum_above_three_times_it(tmp_path):
+    losses = [0.02, 0.01, 0.005, 0.004, 0.003, 0.0035, 0.005, 0.0095, 0.05, 1.0]
+    aois = [5.0, 4.8, 4.5, 4.3, 4.1, 4.0, 4.1, 4.6, 6.0, 7.0]
+    _write(tmp_path / "metrics.csv", losses, aois, evals={320: 4.2, 640: 9.5})
+    s = summarise(tmp_path)
+    assert (s.min_loss, s.min_loss_at, s.onset_at) == (0.003, 320, 512)
+    assert (s.min_train_aoi, s.min_train_aoi_at, s.episodes) == (4.0, 384, 640)
+    assert s.last_train_aoi == pytest.approx(sum(aois) / len(aois))
+    assert s.evaluations == ((320, 4.2), (640, 9.5))
+    assert "onset (> 3x lowest) 512" in s.line()
+
+
+def test_a_stable_run_has_no_onset_and_bad_input_exits_2(tmp_path, capsys):
+    _write(tmp_path / "run.csv", [0.01, 0.005, 0.004, 0.0041, 0.0039], [5, 4.5, 4.2, 4.1, 4.0])
+    assert summarise(tmp_path / "run.csv").onset_at is None
+    assert main([str(tmp_path / "run.csv")]) == 0
+    assert "onset (> 3x lowest) none" in capsys.readouterr().out
+    assert main([str(tmp_path / "missing.csv")]) == 2
+    assert main([]) == 2
