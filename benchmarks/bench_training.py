@@ -274,6 +274,7 @@ def authors_dqn() -> DQNConfig:
         learning_starts=32,
         double=False,  # their targets: plain DQN
         lr=PAPER_LR,  # both trainers the same step size (ours would take it from the budget)
+        replay_size=100_000,  # both the same replay (the reference cannot take it from the budget)
     )
 
 
