@@ -57,7 +57,8 @@ def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
     """The summary of the run in ``path`` (a run folder or its ``metrics.csv``)."""
     path = Path(path)
     csv_path = path / "metrics.csv" if path.is_dir() else path
-    rows = [r for r in read_metrics(csv_path) if r["train_average_aoi"] != ""]
+    every_row = read_metrics(csv_path)
+    rows = [r for r in every_row if r["train_average_aoi"] != ""]
     if not rows:
         raise ValueError(f"{csv_path}: no training rows")
     name = csv_path.parent.name if csv_path.name == "metrics.csv" else csv_path.stem
@@ -69,7 +70,7 @@ def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
     last = rows[-LAST_ROWS:]
     evals = tuple(
         (int(r["episodes"]), r["eval_average_aoi"])
-        for r in read_metrics(csv_path)
+        for r in every_row
         if r["eval_average_aoi"] != ""
     )
     return RunSummary(
