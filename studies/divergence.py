@@ -1,4 +1,5 @@
-"""Where a training run's TD loss took off: one line per run from its ``metrics.csv``.
+"""Where a training run's TD loss took off: one line per run from its ``metrics.csv``, or
+from a learner cell's record (its ``result.curve``, which keeps 200 of the rows).
 
 A DQN run that diverges shows it in two columns of ``metrics.csv`` (:data:`rl.train_metrics.
 METRIC_FIELDS`): the TD loss, after falling for most of the run, grows by orders of magnitude,
@@ -8,11 +9,16 @@ lowest training average AoI, the loss's lowest value after the first quarter of 
 loss is more than ``factor`` times it (the onset; None if the loss never got there), the
 training average over the last rows, and the greedy evaluations.
 
-    python -m studies.divergence RUN_DIR_OR_METRICS_CSV [...]
+    python -m studies.divergence RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]
+
+A cell record's curve holds every ``len(rows) // 200``-th row, so its onset is the first kept
+row past the threshold (up to that many rows later than in the full ``metrics.csv``).
 """
 
 from __future__ import annotations
 
+import json
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,14 +60,18 @@ class RunSummary:
 
 
 def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
-    """The summary of the run in ``path`` (a run folder or its ``metrics.csv``)."""
+    """The summary of the run in ``path``: a run folder, its ``metrics.csv``, or a learner
+    cell's record (``.json``)."""
     path = Path(path)
-    csv_path = path / "metrics.csv" if path.is_dir() else path
-    every_row = read_metrics(csv_path)
+    if path.suffix == ".json":
+        every_row, name = _record_rows(path), path.stem
+    else:
+        csv_path = path / "metrics.csv" if path.is_dir() else path
+        every_row = read_metrics(csv_path)
+        name = csv_path.parent.name if csv_path.name == "metrics.csv" else csv_path.stem
     rows = [r for r in every_row if r["train_average_aoi"] != ""]
     if not rows:
-        raise ValueError(f"{csv_path}: no training rows")
-    name = csv_path.parent.name if csv_path.name == "metrics.csv" else csv_path.stem
+        raise ValueError(f"{path}: no training rows")
     low = min(rows, key=lambda r: r["train_average_aoi"])
     settled = rows[len(rows) // 4 :]
     floor = min(settled, key=lambda r: r["loss"])
@@ -87,11 +97,34 @@ def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
     )
 
 
+def _record_rows(path: Path) -> list[dict]:
+    """``metrics.csv``-like rows from a cell record's curve: its kept training rows, then one
+    row per greedy evaluation (a loss of None, before the first update, reads as NaN)."""
+    curve = (json.loads(path.read_text()).get("result") or {}).get("curve") or {}
+    if "loss" not in curve:
+        raise ValueError(
+            f"{path}: its curve has no loss (not a learner cell, or made before the curve kept it)"
+        )
+    nan_if_none = [math.nan if x is None else x for x in curve["loss"]]
+    rows = [
+        {"episodes": e, "train_average_aoi": a, "loss": loss, "eval_average_aoi": ""}
+        for e, a, loss in zip(
+            curve["episodes"], curve["train_average_aoi"], nan_if_none, strict=True
+        )
+    ]
+    evals = zip(curve.get("eval_episodes", []), curve.get("eval_average_aoi", []), strict=True)
+    rows += [{"episodes": e, "train_average_aoi": "", "eval_average_aoi": a} for e, a in evals]
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     """Print one line per run given on the command line; exit 2 on a missing or empty file."""
     paths = list(sys.argv[1:] if argv is None else argv)
     if not paths:
-        print("usage: python -m studies.divergence RUN_DIR_OR_METRICS_CSV [...]", file=sys.stderr)
+        print(
+            "usage: python -m studies.divergence RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]",
+            file=sys.stderr,
+        )
         return 2
     for p in paths:
         try:

@@ -210,13 +210,14 @@ def _job_trainer(inst, config, dqn, seeds: list[int], workspace):
 
 def _curve(rows: list[dict]) -> dict:
     """The training curve of a seed's metric rows: at most 200 points of the training
-    averages, and every greedy evaluation with its wall and CPU time into the run."""
+    averages, the TD loss and mean Q (kept so that a divergence can be read from the record
+    once the run folder is gone: :mod:`studies.divergence`), and every greedy evaluation with
+    its wall and CPU time into the run."""
     step = max(1, len(rows) // 200)
-    curve = {
-        "episodes": [int(r["episodes"]) for r in rows[::step]],
-        "train_average_aoi": [r["train_average_aoi"] for r in rows[::step]],
-        "train_objective": [r["train_objective"] for r in rows[::step]],
-    }
+    kept = rows[::step]
+    curve = {"episodes": [int(r["episodes"]) for r in kept]}
+    for column in ("train_average_aoi", "train_objective", "loss", "q_mean"):
+        curve[column] = [r[column] for r in kept]
     evals = [r for r in rows if r["eval_objective"] != ""]
     if evals:
         curve.update(

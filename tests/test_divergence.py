@@ -17,6 +17,7 @@ def _write(path, losses, aois, evals=None):
             row.update(episodes=e, loss=loss, train_average_aoi=aoi)
             if e in evals:
                 row["eval_average_aoi"] = evals[e]
+                row["eval_objective"] = evals[e] + 0.5  # a cell's curve keeps rows with one
             w.writerow(row)
 
 
@@ -39,3 +40,24 @@ def test_a_stable_run_has_no_onset_and_bad_input_exits_2(tmp_path, capsys):
     assert "onset (> 3x lowest) none" in capsys.readouterr().out
     assert main([str(tmp_path / "missing.csv")]) == 2
     assert main([]) == 2
+
+
+def test_a_cell_record_curve_keeps_the_loss_and_gives_the_same_summary(tmp_path):
+    import json
+
+    from rl.train_metrics import read_metrics
+    from studies.tasks import _curve
+
+    losses = [0.02, 0.01, 0.005, 0.004, 0.003, 0.0035, 0.005, 0.0095, 0.05, 1.0]
+    aois = [5.0, 4.8, 4.5, 4.3, 4.1, 4.0, 4.1, 4.6, 6.0, 7.0]
+    _write(tmp_path / "metrics.csv", losses, aois, evals={320: 4.2, 640: 9.5})
+    curve = _curve(read_metrics(tmp_path / "metrics.csv"))
+    assert curve["loss"] == losses
+    (tmp_path / "cell.json").write_text(json.dumps({"result": {"curve": curve}}))
+    from_csv, from_record = summarise(tmp_path), summarise(tmp_path / "cell.json")
+    assert from_record.onset_at == from_csv.onset_at == 512
+    assert from_record.evaluations == from_csv.evaluations == ((320, 4.2), (640, 9.5))
+    assert from_record.last_train_aoi == pytest.approx(from_csv.last_train_aoi)
+    del curve["loss"]
+    (tmp_path / "old.json").write_text(json.dumps({"result": {"curve": curve}}))
+    assert main([str(tmp_path / "old.json")]) == 2
