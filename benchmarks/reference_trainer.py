@@ -67,6 +67,10 @@ class ReferenceTrainer:
     ):
         if scheme == "c-rl":
             raise ValueError("the reference trainer covers the MARL schemes only")
+        if dqn.replay_size is None:  # the library fills it from the budget; this trainer cannot
+            raise ValueError(
+                "replay_size: the reference trainer needs a replay of 1 or more frames"
+            )
         torch.manual_seed(seed)
         random.seed(seed)
         self.rng = np.random.default_rng(seed)
