@@ -71,7 +71,7 @@ def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
         name = csv_path.parent.name if csv_path.name == "metrics.csv" else csv_path.stem
     rows = [r for r in every_row if r["train_average_aoi"] != ""]
     if not rows:
-        raise ValueError(f"{path}: no training rows")
+        raise ValueError("no training rows")
     low = min(rows, key=lambda r: r["train_average_aoi"])
     settled = rows[len(rows) // 4 :]
     floor = min(settled, key=lambda r: r["loss"])
@@ -103,7 +103,7 @@ def _record_rows(path: Path) -> list[dict]:
     curve = (json.loads(path.read_text()).get("result") or {}).get("curve") or {}
     if "loss" not in curve:
         raise ValueError(
-            f"{path}: its curve has no loss (not a learner cell, or made before the curve kept it)"
+            "its curve has no loss (not a learner cell, or made before the curve kept it)"
         )
     nan_if_none = [math.nan if x is None else x for x in curve["loss"]]
     rows = [
