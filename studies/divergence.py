@@ -1,6 +1,5 @@
 """Where a training run's TD loss took off: one line per run from its ``metrics.csv``, or
-from a learner cell's record (its ``result.curve``, which keeps every row up to 399 rows,
-else 200 to 399 of them).
+from a learner cell's record (its ``result.curve``).
 
 A DQN run that diverges shows it in two columns of ``metrics.csv`` (:data:`rl.train_metrics.
 METRIC_FIELDS`): the TD loss, after falling for most of the run, grows by orders of magnitude,

@@ -210,9 +210,10 @@ def _job_trainer(inst, config, dqn, seeds: list[int], workspace):
 
 def _curve(rows: list[dict]) -> dict:
     """The training curve of a seed's metric rows: every ``len(rows) // 200``-th row (all rows
-    up to 399, else 200 to 399 of them) of the training averages, the TD loss and mean Q (kept so that a divergence can be read from the record
-    once the run folder is gone: :mod:`studies.divergence`), and every greedy evaluation with
-    its wall and CPU time into the run."""
+    up to 399, else 200 to 399 of them) of the training averages, the TD loss and mean Q (kept
+    so that a divergence can be read from the record once the run folder is gone:
+    :mod:`studies.divergence`), and every greedy evaluation with its wall and CPU time into the
+    run."""
     step = max(1, len(rows) // 200)
     kept = rows[::step]
     curve = {"episodes": [int(r["episodes"]) for r in kept]}

@@ -14,7 +14,7 @@ from bench_training import authors_dqn  # noqa: E402
 from reference_trainer import ReferenceTrainer  # noqa: E402
 
 
-def test_the_reference_trainer_keeps_the_authors_replay_bound_and_learns(small_instance):
+def test_the_reference_trainer_bounds_its_replay_and_steps_once_per_agent_per_frame(small_instance):
     inst = small_instance
     dqn = replace(authors_dqn(), replay_size=40, hidden=(16,))
     trainer = ReferenceTrainer(inst, "pco-marl", dqn, seed=0, total_frames=100)
