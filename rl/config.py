@@ -22,8 +22,7 @@ choice, made to learn well on the batched trainer and written down here:
   learner, each transition replayed about 8 times: about 375 000 gradient steps) and
   ``learning_starts`` 2 000 frames, at the paper's ``lr`` 1e-4; with more than 25 clusters
   (the rate figure's low rates: C = 30 to 50) more steps per frame, 1/16 * (C / 25)^2
-  (:func:`min_updates_per_frame`: 1/4 at C = 50) at as many times smaller a step size
-  (:func:`default_lr`: 2.5e-5 at C = 50); a short run (under 160 000
+  (:func:`min_updates_per_frame`: 1/4 at C = 50); a short run (under 160 000
   frames) plays at least 25 batches of episodes, takes about 10 000 gradient steps in all (at
   most one per frame), starts learning after a tenth of its frames and learns at ``lr`` 1e-3,
   so that 400 episodes of the small scenario learn too;
@@ -64,7 +63,6 @@ __all__ = [
     "TrainConfig",
     "SCHEMES",
     "budget_defaults",
-    "default_lr",
     "min_updates_per_frame",
     "default_replay_size",
 ]
@@ -307,12 +305,6 @@ def min_updates_per_frame(clusters: int) -> float:
     return min(1.0, MIN_UPDATES_PER_FRAME * max(1.0, (c / CLUSTERS_AT_FLOOR) ** 2))
 
 
-def _steps_scale(clusters: int) -> float:
-    """How many times the floor's steps per frame ``clusters`` clusters take: 1 up to 25
-    clusters, (C / 25)^2 above (C = 50: 4), at most 16 (one step per frame)."""
-    return min_updates_per_frame(clusters) / MIN_UPDATES_PER_FRAME
-
-
 def default_replay_size(clusters: int) -> int:
     """Replay capacity, frames per learner, for a scenario of ``clusters`` clusters.
 
@@ -330,30 +322,8 @@ def default_replay_size(clusters: int) -> int:
     updated four times less often (every 1 000 steps) did not help: onset at 10 560. The
     runs: ``results/fig-rate-diag/``.
     """
-    return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * _steps_scale(clusters)))
-
-
-def default_lr(frames: int, clusters: int) -> float:
-    """Adam step size of a run of ``frames`` training frames on ``clusters`` clusters.
-
-    :data:`SHORT_RUN_LR` = 1e-3 in a short run (under :data:`SHORT_RUN_FRAMES` = 160 000
-    frames); from there on the paper's 1e-4 up to :data:`CLUSTERS_AT_FLOOR` = 25 clusters, and
-    above as many times less as :func:`min_updates_per_frame` takes more steps, 1e-4 *
-    (25 / C)^2 (C = 30: 6.9e-5, C = 38: 4.3e-5, C = 50: 2.5e-5), so that the steps per frame
-    times the step size (about how far Adam moves the networks per frame) stays the floor's.
-
-    Why: at C = 38 (half duplex at 20 Mbps, U = 10, 20 000 episodes, the larger replay of
-    :func:`default_replay_size`) PCo-MARL's TD loss took off on both instances at 1e-4, about
-    3 000 episodes after the replay held only floor-epsilon data (episodes 16 832 and 16 512;
-    loss 0.0005 -> 762 and 0.0007 -> 3 255, mean Q 0.09 -> 94 on instance 0), and its greedy
-    AoI ended at 10.8 and 6.4; at 5e-5 the loss stayed flat on both (0.0006 and 0.0008 at the
-    end) and the AoI ended at 2.84 and 2.94 (random walk 4.08 and 4.10). Short runs keep 1e-3
-    at every cluster count: they take their steps from the budget, not from the clusters. The
-    runs: ``results/fig-rate-diag/``.
-    """
-    if frames < SHORT_RUN_FRAMES:
-        return SHORT_RUN_LR
-    return PAPER_LR / _steps_scale(clusters)
+    scale = min_updates_per_frame(clusters) / MIN_UPDATES_PER_FRAME
+    return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
 
 
 def budget_defaults(
@@ -375,10 +345,9 @@ def budget_defaults(
       tenth of its frames;
     * ``replay_size`` = :func:`default_replay_size` (``clusters``): 100 000 frames up to 25
       clusters, 100 000 * (C / 25)^2 above;
-    * ``lr`` = :func:`default_lr` (``frames``, ``clusters``): 1e-4 (the paper's) from 160 000
-      frames on, (25 / C)^2 times that above 25 clusters, and 1e-3 in a shorter run
-      (measured on 400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL
-      beat round robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
+    * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
+      400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
+      robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -396,5 +365,5 @@ def budget_defaults(
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
     if dqn.lr is None:
-        changes["lr"] = default_lr(frames, clusters)
+        changes["lr"] = PAPER_LR if frames >= SHORT_RUN_FRAMES else SHORT_RUN_LR
     return config, (dqn.replace(**changes) if changes else dqn)

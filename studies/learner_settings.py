@@ -116,24 +116,6 @@ for _settings in CANDIDATES.values():
     _settings.setdefault("replay_size", 100_000)
 CANDIDATES[SIZE_FOLLOWING_REPLAY] = {"double": True, "reward": "p1"}
 
-
-def candidate_changes(cand: str, episodes: int, instance: dict[str, Any]) -> dict[str, Any]:
-    """The DQN settings candidate ``cand`` trains with in a run of ``episodes`` episodes on
-    ``instance`` (an :func:`studies.tasks.instance_spec`): :data:`CANDIDATES` [``cand``], and
-    for every candidate but :data:`SIZE_FOLLOWING_REPLAY` that names no ``lr``, the step size
-    the budget gives at 25 clusters or fewer (:func:`rl.config.default_lr`), the one they were
-    all run with before the step size shrank with the cluster count: so they keep their
-    meaning and their records' keys. :data:`SIZE_FOLLOWING_REPLAY` stays the defaults at every
-    cluster count."""
-    from rl.config import CLUSTERS_AT_FLOOR, default_lr
-
-    changes = dict(CANDIDATES[cand])
-    if cand != SIZE_FOLLOWING_REPLAY and "lr" not in changes:
-        frames = episodes * spec_scenario(instance).horizon
-        changes["lr"] = default_lr(frames, CLUSTERS_AT_FLOOR)
-    return changes
-
-
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.
 PAPER_AOI = {3: 2.6, 10: 1.9}
 
@@ -246,7 +228,7 @@ class LearnerSettings(Study):
                                         "eval_every": b.eval_every,
                                         "eval_episodes": b.eval_episodes,
                                     },
-                                    candidate_changes(cand, b.episodes, inst),
+                                    CANDIDATES[cand],
                                     inst,
                                 ),
                                 episodes=b.eval_episodes,
@@ -337,8 +319,9 @@ def is_defaults(cand: str, b: SettingsBudget, u: int) -> bool:
     (every setting equal once the budget-following ones are filled in)."""
     train = {"episodes": b.episodes, "envs": b.envs}
     inst = b.instance(u)
-    changes = candidate_changes(cand, b.episodes, inst)
-    return learner_cell_params(train, changes, inst) == learner_cell_params(train, {}, inst)
+    return learner_cell_params(train, CANDIDATES[cand], inst) == learner_cell_params(
+        train, {}, inst
+    )
 
 
 def _pm(s: dict) -> str:

@@ -108,18 +108,8 @@ def test_the_defaults_are_marked_among_the_candidates():
     cells = {
         c.key.split("/")[0]: c.params["dqn"] for c in get_study("learner-settings").cells(many)
     }
-    steps = [(d["updates_per_frame"], d["replay_size"], d["lr"]) for d in cells.values()]
-    # The step size too: 1e-4 where a candidate keeps its meaning, (25 / 50)^2 of it where it
-    # follows the cluster count (so the records made before the step size shrank keep their keys).
-    assert steps == [
-        (1 / 16, 100_000, 1e-4),
-        (1 / 4, 100_000, 1e-4),
-        (1 / 4, 100_000, 1e-4),
-        (1 / 4, 400_000, 2.5e-5),
-    ]
-    # A short run keeps the short-run step size in every candidate.
-    quick = _paper_budget(candidates=names, episodes=400, scenario=many.scenario)
-    assert {c.params["dqn"]["lr"] for c in get_study("learner-settings").cells(quick)} == {1e-3}
+    steps = [(d["updates_per_frame"], d["replay_size"]) for d in cells.values()]
+    assert steps == [(1 / 16, 100_000), (1 / 4, 100_000), (1 / 4, 100_000), (1 / 4, 400_000)]
 
 
 def test_legacy_records_move_to_their_written_out_keys(tmp_path):

@@ -14,11 +14,9 @@ import torch
 
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.config import (
-    SHORT_RUN_FRAMES,
     DQNConfig,
     TrainConfig,
     budget_defaults,
-    default_lr,
     default_replay_size,
     min_updates_per_frame,
 )
@@ -237,21 +235,6 @@ def test_the_replay_grows_with_the_steps_above_25_clusters():
     assert given.replay_size == 500
     with pytest.raises(RLConfigError, match="replay_size"):
         DQNConfig(replay_size=0)
-
-
-def test_the_step_size_shrinks_as_the_steps_grow_above_25_clusters():
-    # 1e-4 up to 25 clusters (every paper-scenario record keeps its key), then (25 / C)^2 of it,
-    # so that the steps per frame times the step size stays the floor's; short runs keep 1e-3.
-    long_run, short_run = 10**6, SHORT_RUN_FRAMES - 1
-    assert [default_lr(long_run, c) for c in (1, 12, 25)] == [1e-4] * 3
-    assert default_lr(long_run, 50) == pytest.approx(2.5e-5)
-    for c in (30, 38, 50, 10**6):
-        assert default_lr(long_run, c) * min_updates_per_frame(c) == pytest.approx(1e-4 / 16)
-    assert {default_lr(short_run, c) for c in (12, 50, 10**6)} == {1e-3}
-    _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(), horizon=60, clusters=38)
-    assert dqn.lr == default_lr(20_000 * 60, 38) == pytest.approx(1e-4 * (25 / 38) ** 2)
-    given = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(lr=3e-4), 60, clusters=38)
-    assert given[1].lr == 3e-4
 
 
 def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
