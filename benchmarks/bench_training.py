@@ -275,6 +275,7 @@ def authors_dqn() -> DQNConfig:
         double=False,  # their targets: plain DQN
         lr=PAPER_LR,  # both trainers the same step size (ours would take it from the budget)
         replay_size=100_000,  # both the same replay (the reference cannot take it from the budget)
+        lr_decay_to=1.0,  # and a constant step, the only one the reference has
     )
 
 

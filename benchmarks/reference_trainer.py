@@ -71,6 +71,8 @@ class ReferenceTrainer:
             raise ValueError(
                 "replay_size: the reference trainer needs a replay of 1 or more frames"
             )
+        if dqn.lr_decay_to != 1.0:  # it steps at a constant lr
+            raise ValueError("lr_decay_to: the reference trainer steps at a constant lr (1.0)")
         torch.manual_seed(seed)
         random.seed(seed)
         self.rng = np.random.default_rng(seed)

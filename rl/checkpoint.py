@@ -30,7 +30,7 @@ from aoi_opt.instance import Instance
 from aoi_opt.io import atomic_write_bytes
 from aoi_opt.scenario import Scenario
 
-from .config import DQNConfig, TrainConfig
+from .config import TrainConfig, saved_dqn_config
 from .dqn import DQNLearner
 from .errors import CheckpointError
 from .schemes import Scheme, make_scheme
@@ -145,7 +145,7 @@ def restore_learner(ckpt: dict) -> tuple[DQNLearner, Scheme, Instance]:
     """Learner (networks and optimiser), a fresh scheme and the instance of a checkpoint."""
     instance = instance_from_dict(ckpt["instance"])
     train_cfg = TrainConfig.from_dict(ckpt["train_config"])
-    dqn_cfg = DQNConfig.from_dict(ckpt["dqn_config"])
+    dqn_cfg = saved_dqn_config(ckpt["dqn_config"])
     scheme = make_scheme(
         ckpt["scheme"],
         instance,

@@ -65,6 +65,8 @@ __all__ = [
     "budget_defaults",
     "min_updates_per_frame",
     "default_replay_size",
+    "default_lr_decay_to",
+    "saved_dqn_config",
 ]
 
 # Upper bounds, so that a setting can never ask for more memory than a machine holds (each
@@ -142,6 +144,12 @@ class DQNConfig(_Config):
     eps_start: float = _f(1.0, "exploration rate at the start")
     eps_end: float = _f(0.05, "exploration rate after the decay")
     eps_decay: float = _f(0.5, "fraction of the training frames over which epsilon decays linearly")
+    lr_decay_to: float | None = _f(
+        None,
+        "step size at the end of training, as a fraction of lr, reached linearly from the end of "
+        "epsilon's decay (1: constant, the paper; none: from the cluster count)",
+        float,
+    )
     target_update: str = _f("hard", "target network update: 'hard' (copy) or 'soft' (Polyak)")
     target_period: int = _f(250, "gradient steps between hard target updates")
     tau: float = _f(0.005, "Polyak rate of soft target updates, per gradient step")
@@ -184,7 +192,9 @@ class DQNConfig(_Config):
             _int_at_least(self, "learning_starts", 1)
         _int_at_least(self, "target_period", 1)
         _int_at_least(self, "n_step", 1, MAX_N_STEP)
-        for name in ("eps_start", "eps_end", "eps_decay", "tau"):
+        for name in ("eps_start", "eps_end", "eps_decay", "tau", "lr_decay_to"):
+            if getattr(self, name) is None and name == "lr_decay_to":
+                continue
             object.__setattr__(
                 self, name, as_float(getattr(self, name), name, 0.0, 1.0, error=RLConfigError)
             )
@@ -278,6 +288,9 @@ MAX_LEARNING_STARTS = 2_000
 #: Replay capacity (frames per learner) up to CLUSTERS_AT_FLOOR clusters; above, it grows as
 #: the floor of the steps per frame does.
 REPLAY_AT_FLOOR = 100_000
+#: Step size at the end of training as a fraction of lr (rl.config.default_lr_decay_to): the
+#: paper's constant step up to CLUSTERS_AT_FLOOR clusters, a decay to a tenth above.
+LR_DECAY_TO_ABOVE_FLOOR = 0.1
 #: The paper's learning rate, and the one of short runs: runs of fewer than
 #: SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME = 160 000 frames, which take about 10 000 gradient
 #: steps in all (at 1e-4 the networks barely move in so few steps).
@@ -326,6 +339,41 @@ def default_replay_size(clusters: int) -> int:
     return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
 
 
+def default_lr_decay_to(clusters: int) -> float:
+    """Step size at the end of training, as a fraction of ``lr``, on ``clusters`` clusters.
+
+    1 (the paper's constant step) up to :data:`CLUSTERS_AT_FLOOR` = 25 clusters; above, 0.1:
+    the step falls linearly from ``lr`` where epsilon's decay ends (half the run) to a tenth of
+    it at the end. Why: at C = 38 (half duplex at 20 Mbps, U = 10, 20 000 episodes, the replay of
+    :func:`default_replay_size`) PCo-MARL collapsed on both instances at a constant 1e-4: its
+    training average AoI jumped (2.87 -> 6.39 within 400 episodes) 6 500-6 800 episodes after
+    epsilon reached its floor, then its TD loss grew from 0.0005 to 762 and 3 255 and its greedy
+    AoI ended at 10.8 and 6.4 (random walk 4.08 and 4.10). With the step falling to a tenth
+    over the second half neither did (TD loss at its lowest near the end, 0.0005), and the
+    greedy AoI fell from 3.10 and 3.19 at 10 000 episodes to 2.614 and 2.598 at the end
+    (greedy planner 2.405 and 2.406), below the 2.841 and 2.936 of a constant 5e-5. Two rules that did
+    not hold: a constant step of 1e-4 * (25 / C)^2 (4.3e-5) kept PCo-MARL stable but
+    stopped Co-MARL from learning at all (training average at the random walk's for 8 800
+    episodes), and an exploration floor of 0.05 * (C / 25)^2 (0.116) left both PCo-MARL runs
+    diverging (onsets 16 000 and 15 552). The runs: ``results/fig-rate-diag/``.
+    """
+    c = int(clusters)
+    if c < 1:
+        raise RLConfigError("clusters", f"must be an integer >= 1, got {clusters!r}")
+    return 1.0 if c <= CLUSTERS_AT_FLOOR else LR_DECAY_TO_ABOVE_FLOOR
+
+
+#: DQN settings added after runs were saved, with the value the runs saved before them trained
+#: with (a checkpoint without the field was trained so).
+ADDED_SINCE_SAVED = {"lr_decay_to": 1.0}
+
+
+def saved_dqn_config(data: dict[str, Any]) -> DQNConfig:
+    """The :class:`DQNConfig` a saved run (a checkpoint's or ``config.json``'s ``dqn_config``)
+    trained with: the settings added since it was saved take :data:`ADDED_SINCE_SAVED`."""
+    return DQNConfig.from_dict({**ADDED_SINCE_SAVED, **data})
+
+
 def budget_defaults(
     config: TrainConfig, dqn: DQNConfig, horizon: int, clusters: int
 ) -> tuple[TrainConfig, DQNConfig]:
@@ -345,6 +393,8 @@ def budget_defaults(
       tenth of its frames;
     * ``replay_size`` = :func:`default_replay_size` (``clusters``): 100 000 frames up to 25
       clusters, 100 000 * (C / 25)^2 above;
+    * ``lr_decay_to`` = :func:`default_lr_decay_to` (``clusters``): 1 (a constant step) up to
+      25 clusters, 0.1 above (the step falls to a tenth over the run's second half);
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
       400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
       robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
@@ -362,6 +412,8 @@ def budget_defaults(
         )
     if dqn.replay_size is None:
         changes["replay_size"] = default_replay_size(clusters)
+    if dqn.lr_decay_to is None:
+        changes["lr_decay_to"] = default_lr_decay_to(clusters)
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
     if dqn.lr is None:

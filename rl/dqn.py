@@ -302,6 +302,11 @@ class DQNLearner(QNetworks):
         self._update_target()
         return StepStats(q, y, diff, self.seeds, cfg.loss, cfg.huber_delta)
 
+    def set_step_size(self, lr: float) -> None:
+        """Adam's step size for the next updates (the trainer's schedule, ``lr_decay_to``)."""
+        for group in self.optimizer.param_groups:
+            group["lr"] = float(lr)
+
     def _td_step(self, encode: Callable[[torch.Tensor], torch.Tensor]) -> TDStep:
         """The step's arithmetic for this ``encode`` (built, and compiled, once)."""
         # == not is: a bound method (scheme.encode) is a new object at every attribute access.

@@ -19,7 +19,7 @@ from .checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from .config import DQNConfig, TrainConfig
+from .config import TrainConfig, saved_dqn_config
 from .errors import CheckpointError
 
 __all__ = ["TrainerCheckpoints"]
@@ -153,7 +153,7 @@ class TrainerCheckpoints:
             trainer = cls(
                 instance_from_dict(first["instance"]),
                 config,
-                DQNConfig.from_dict(first["dqn_config"]),
+                saved_dqn_config(first["dqn_config"]),
                 seeds=seeds if len(seeds) > 1 else None,
             )
             single = len(seeds) == 1

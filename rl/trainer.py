@@ -287,6 +287,16 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             return d.eps_end
         return d.eps_start + (d.eps_end - d.eps_start) * min(1.0, f / span)
 
+    def step_size(self, frames: int | None = None) -> float:
+        """Adam step size after ``frames`` training frames of a seed (default: now): ``lr``
+        until epsilon's decay ends, then linearly to ``lr * lr_decay_to`` at the last frame."""
+        d = self.dqn
+        f = self.frames if frames is None else frames
+        start, end = d.eps_decay * self.total_frames, self.total_frames
+        if d.lr_decay_to == 1.0 or f <= start or end <= start:
+            return d.lr
+        return d.lr * (1.0 - (1.0 - d.lr_decay_to) * min(1.0, (f - start) / (end - start)))
+
     # ------------------------------------------------------------------ one batch
     def play_batch(self, batch: int) -> list[dict]:
         """Play ``batch`` training episodes of every seed in parallel, learning as they go
@@ -395,6 +405,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         if self.reward_mean is None:  # centering starts from the replay's mean reward
             self.reward_mean = self.replay.reward[:, : len(self.replay)].mean(dim=1)
         offset = self.reward_mean if d.reward_centering else None
+        self.learner.set_step_size(self.step_size())
         rngs = self._streams
         for _ in range(n):
             batch = self.replay.sample(d.batch_size, rngs)

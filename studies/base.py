@@ -89,6 +89,7 @@ class StudyOptions:
 #: the quick figures were measured: Double DQN, now the default, was chosen at the paper's scale
 #: (``learner-settings``), and the short-run rate 1e-3 on runs of 400 episodes.
 QUICK_DQN: dict[str, Any] = {
+    "lr_decay_to": 1.0,  # the constant step of the quick figures at every cluster count
     "reward": "paper",
     "double": False,
     "lr": 1e-4,

@@ -108,12 +108,14 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
     SIZE_FOLLOWING: {"double": True, "reward": "p1"},
 }
-# Every candidate above was run with a replay of 100 000 frames, the default before the replay
-# grew with the cluster count (rl.config.default_replay_size); naming it keeps their meaning
-# and their records' keys. The last candidate leaves the steps and the replay to the budget:
-# the defaults at every cluster count.
+# Every candidate above was run with a replay of 100 000 frames and a constant step size, the
+# defaults before the replay grew and the step came to decay with the cluster count
+# (rl.config.default_replay_size, default_lr_decay_to); naming them keeps their meaning. The
+# last candidate leaves the steps, the replay and the step's decay to the budget: the defaults
+# at every cluster count.
 for _settings in CANDIDATES.values():
     _settings.setdefault("replay_size", 100_000)
+    _settings.setdefault("lr_decay_to", 1.0)
 CANDIDATES[SIZE_FOLLOWING_REPLAY] = {"double": True, "reward": "p1"}
 
 #: The paper's average AoI of Co-MARL (Fig. Number_UAVs), the target of every scheme here.

@@ -6,7 +6,8 @@ the ``learner-settings`` candidate of the defaults of that time was called ``def
 now write those settings out (:func:`studies.base.learner_cell_params`), so such a record
 matches no cell. This fills in the values the record was trained with, by the rule in force
 when it was made (at least 1/64 gradient step per frame), adds the settings introduced since
-with the value that reproduces the behaviour before them (``reward`` 'paper'), renames the
+with the value that reproduces the behaviour before them (``reward`` 'paper', ``lr_decay_to``
+1: a constant step), renames the
 candidate ``defaults`` to ``1/64`` (the same settings, :data:`studies.learner_settings.
 CANDIDATES`), and moves the record to the file of its new key, noting the old file in ``rekeyed_from``. Nothing else in
 the record changes: it is the result the cell with the written-out settings gives, since the
@@ -39,7 +40,7 @@ _MIN_BATCHES, _MAX_ENVS = 25, 64
 
 #: DQN settings added after records were made, with the value that gives the behaviour from
 #: before they existed (a record without the field was trained so).
-_ADDED_SETTINGS = {"reward": "paper"}
+_ADDED_SETTINGS = {"reward": "paper", "lr_decay_to": 1.0}
 
 #: Renamed ``learner-settings`` candidates: old name -> (new name, old and new key prefix).
 _RENAMED_CANDIDATES = {"defaults": ("1/64", "defaults/", "1-64/")}

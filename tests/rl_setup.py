@@ -15,6 +15,7 @@ DQN = DQNConfig(
     updates_per_frame=0.25,
     target_period=5,
     replay_size=500,
+    lr_decay_to=1.0,
 )
 
 

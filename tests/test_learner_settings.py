@@ -100,16 +100,22 @@ def test_the_defaults_are_marked_among_the_candidates():
     # On the paper scenario (12 clusters) both size-following candidates are the defaults too.
     follow = ("size-following double p1-reward", "size-following replay double p1-reward")
     assert all(is_defaults(c, budget, 3) for c in follow)
-    # With 50 clusters (half duplex, 15 Mbps) the steps per frame and the replay follow the
-    # cluster count; the candidates that name the replay of 100 000 frames keep it.
+    # With 50 clusters (half duplex, 15 Mbps) the steps per frame, the replay and the step's
+    # decay follow the cluster count; the candidates that name a replay of 100 000 frames and a
+    # constant step keep them.
     names = ("1/16 double p1-reward", "1/4 double p1-reward", *follow)
     many = _paper_budget(candidates=names, scenario={"rate": 15e6, "duplex": "half"})
     assert [c for c in names if is_defaults(c, many, 3)] == [follow[1]]
     cells = {
         c.key.split("/")[0]: c.params["dqn"] for c in get_study("learner-settings").cells(many)
     }
-    steps = [(d["updates_per_frame"], d["replay_size"]) for d in cells.values()]
-    assert steps == [(1 / 16, 100_000), (1 / 4, 100_000), (1 / 4, 100_000), (1 / 4, 400_000)]
+    steps = [(d["updates_per_frame"], d["replay_size"], d["lr_decay_to"]) for d in cells.values()]
+    assert steps == [
+        (1 / 16, 100_000, 1.0),
+        (1 / 4, 100_000, 1.0),
+        (1 / 4, 100_000, 1.0),
+        (1 / 4, 400_000, 0.1),
+    ]
 
 
 def test_legacy_records_move_to_their_written_out_keys(tmp_path):
@@ -120,7 +126,7 @@ def test_legacy_records_move_to_their_written_out_keys(tmp_path):
     current, legacy_of = cells["1-16_double/pco-marl/U3/s0"], cells["1-64/pco-marl/U3/s0"]
     params = legacy_of.params
     params["dqn"].update(updates_per_frame=None, learning_starts=None, double=False)
-    del params["dqn"]["reward"]  # a setting added since
+    del params["dqn"]["reward"], params["dqn"]["lr_decay_to"]  # settings added since
     params["tags"]["candidate"] = "defaults"
     legacy = {"study": study.name, "key": "defaults/pco-marl/U3/s0", "task": "learner"}
     for rec, name in ((legacy | {"params": params}, "old.json"),

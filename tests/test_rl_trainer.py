@@ -17,8 +17,10 @@ from rl.config import (
     DQNConfig,
     TrainConfig,
     budget_defaults,
+    default_lr_decay_to,
     default_replay_size,
     min_updates_per_frame,
+    saved_dqn_config,
 )
 from rl.errors import CheckpointError, RLConfigError
 from rl.trainer import METRIC_FIELDS, Trainer
@@ -255,7 +257,9 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     )  # 160 000
     below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10, clusters=12)
     assert (edge[1].lr, edge[1].updates_per_frame, below[1].lr) == (1e-4, 1 / 16, 1e-3)
-    given = DQNConfig(updates_per_frame=0.5, learning_starts=7, lr=3e-4, replay_size=900)
+    given = DQNConfig(
+        updates_per_frame=0.5, learning_starts=7, lr=3e-4, replay_size=900, lr_decay_to=0.5
+    )
     assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12) == (
         TrainConfig(episodes=400, envs=3),
         given,
@@ -270,6 +274,32 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     assert cfg["dqn_config"]["learning_starts"] == 24 * 6 // 10 and cfg["train_config"]["envs"] == 1
     again = Trainer.resume(out, episodes=48)
     assert again.dqn.learning_starts == 14 and again.config.envs == 1
+
+
+def test_the_step_size_decays_after_epsilon_above_25_clusters(inst, tmp_path):
+    # A constant step up to 25 clusters (every paper-scenario record keeps its key); above, it
+    # falls linearly from where epsilon's decay ends to a tenth at the last frame.
+    assert [default_lr_decay_to(c) for c in (1, 12, 25)] == [1.0] * 3
+    assert [default_lr_decay_to(c) for c in (26, 38, 50)] == [0.1] * 3
+    _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(), horizon=60, clusters=38)
+    assert dqn.lr_decay_to == 0.1
+    out = tmp_path / "run"
+    tr = Trainer(inst, _cfg("pco-marl", out_dir=str(out)), DQN.replace(lr_decay_to=0.1))
+    total = tr.total_frames  # epsilon decays over the first half
+    assert [tr.step_size(f) / 1e-4 for f in (0, total // 2, 3 * total // 4, total)] == (
+        pytest.approx([1.0, 1.0, 0.55, 0.1])
+    )
+    tr.train(progress=False, evaluate=False)
+    assert tr.learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5)
+    constant = Trainer(inst, _cfg("pco-marl"), DQN)
+    assert {constant.step_size(f) for f in (0, total // 2, total)} == {1e-4}
+    with pytest.raises(RLConfigError, match="lr_decay_to"):
+        DQNConfig(lr_decay_to=1.5)
+    # A run saved before the setting existed trained at a constant step, and resumes so.
+    cfg = json.loads((out / "config.json").read_text())
+    assert saved_dqn_config({k: v for k, v in cfg["dqn_config"].items() if k != "lr_decay_to"}) == (
+        DQN
+    )
 
 
 def test_a_metrics_file_of_an_older_version_is_rewritten_with_the_current_columns(inst, tmp_path):
