@@ -364,8 +364,9 @@ def default_lr_decay_to(clusters: int) -> float:
 
 
 #: DQN settings added after runs were saved, with the value the runs saved before them trained
-#: with (a checkpoint without the field was trained so).
-ADDED_SINCE_SAVED = {"lr_decay_to": 1.0}
+#: with (a checkpoint or record without the field was trained so): the paper's reward, a
+#: constant step.
+ADDED_SINCE_SAVED = {"reward": "paper", "lr_decay_to": 1.0}
 
 
 def saved_dqn_config(data: dict[str, Any]) -> DQNConfig:

@@ -6,11 +6,11 @@ the ``learner-settings`` candidate of the defaults of that time was called ``def
 now write those settings out (:func:`studies.base.learner_cell_params`), so such a record
 matches no cell. This fills in the values the record was trained with, by the rule in force
 when it was made (at least 1/64 gradient step per frame), adds the settings introduced since
-with the value that reproduces the behaviour before them (``reward`` 'paper', ``lr_decay_to``
-1: a constant step), renames the
-candidate ``defaults`` to ``1/64`` (the same settings, :data:`studies.learner_settings.
-CANDIDATES`), and moves the record to the file of its new key, noting the old file in ``rekeyed_from``. Nothing else in
-the record changes: it is the result the cell with the written-out settings gives, since the
+with the value that reproduces the behaviour before them (:data:`rl.config.ADDED_SINCE_SAVED`:
+``reward`` 'paper', ``lr_decay_to`` 1, a constant step), renames the candidate ``defaults`` to
+``1/64`` (the same settings, :data:`studies.learner_settings.CANDIDATES`), and moves the record
+to the file of its new key, noting the old file in ``rekeyed_from``. Nothing else in the
+record changes: it is the result the cell with the written-out settings gives, since the
 trainer keeps a setting given explicitly.
 
     python -m studies.rekey OUT/cells [OUT/cells ...]
@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from aoi_opt.io import write_json_atomic
+from rl.config import ADDED_SINCE_SAVED
 
 from .cells import Cell
 from .tasks import spec_scenario
@@ -40,7 +41,7 @@ _MIN_BATCHES, _MAX_ENVS = 25, 64
 
 #: DQN settings added after records were made, with the value that gives the behaviour from
 #: before they existed (a record without the field was trained so).
-_ADDED_SETTINGS = {"reward": "paper", "lr_decay_to": 1.0}
+_ADDED_SETTINGS = ADDED_SINCE_SAVED
 
 #: Renamed ``learner-settings`` candidates: old name -> (new name, old and new key prefix).
 _RENAMED_CANDIDATES = {"defaults": ("1/64", "defaults/", "1-64/")}
