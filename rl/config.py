@@ -351,16 +351,14 @@ def default_lr_decay_to(clusters: int) -> float:
     AoI ended at 10.8 and 6.4 (random walk 4.08 and 4.10). With the step falling to a tenth
     over the second half neither did (TD loss at its lowest near the end, 0.0005), and the
     greedy AoI fell from 3.10 and 3.19 at 10 000 episodes to 2.614 and 2.598 at the end
-    (greedy planner 2.405 and 2.406), below the 2.841 and 2.936 of a constant 5e-5. Two rules that did
-    not hold: a constant step of 1e-4 * (25 / C)^2 (4.3e-5) kept PCo-MARL stable but
+    (greedy planner 2.405 and 2.406), below the 2.841 and 2.936 of a constant 5e-5. Two rules
+    that did not hold: a constant step of 1e-4 * (25 / C)^2 (4.3e-5) kept PCo-MARL stable but
     stopped Co-MARL from learning at all (training average at the random walk's for 8 800
     episodes), and an exploration floor of 0.05 * (C / 25)^2 (0.116) left both PCo-MARL runs
     diverging (onsets 16 000 and 15 552). The runs: ``results/fig-rate-diag/``.
     """
-    c = int(clusters)
-    if c < 1:
-        raise RLConfigError("clusters", f"must be an integer >= 1, got {clusters!r}")
-    return 1.0 if c <= CLUSTERS_AT_FLOOR else LR_DECAY_TO_ABOVE_FLOOR
+    above_floor = min_updates_per_frame(clusters) > MIN_UPDATES_PER_FRAME  # checks clusters too
+    return LR_DECAY_TO_ABOVE_FLOOR if above_floor else 1.0
 
 
 #: DQN settings added after runs were saved, with the value the runs saved before them trained
