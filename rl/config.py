@@ -192,12 +192,9 @@ class DQNConfig(_Config):
             _int_at_least(self, "learning_starts", 1)
         _int_at_least(self, "target_period", 1)
         _int_at_least(self, "n_step", 1, MAX_N_STEP)
-        for name in ("eps_start", "eps_end", "eps_decay", "tau", "lr_decay_to"):
-            if getattr(self, name) is None and name == "lr_decay_to":
-                continue
-            object.__setattr__(
-                self, name, as_float(getattr(self, name), name, 0.0, 1.0, error=RLConfigError)
-            )
+        _unit_interval(self, "eps_start", "eps_end", "eps_decay", "tau")
+        if self.lr_decay_to is not None:
+            _unit_interval(self, "lr_decay_to")
         _choice(self, "reward", REWARDS)
         for name in ("double", "reward_centering", "bootstrap_at_horizon"):
             if not isinstance(getattr(self, name), bool):
@@ -259,6 +256,12 @@ class TrainConfig(_Config):
 def _positive(cfg, *names):
     for name in names:
         value = as_float(getattr(cfg, name), name, lo=0.0, lo_open=True, error=RLConfigError)
+        object.__setattr__(cfg, name, value)
+
+
+def _unit_interval(cfg, *names):
+    for name in names:
+        value = as_float(getattr(cfg, name), name, 0.0, 1.0, error=RLConfigError)
         object.__setattr__(cfg, name, value)
 
 
