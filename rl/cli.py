@@ -6,9 +6,9 @@ run folder ``--out`` (``config.json``, ``metrics.csv``, ``checkpoint.pt``, ``pol
 ``--resume`` continues from ``OUT/checkpoint.pt``. Every :class:`~rl.config.DQNConfig` field
 is a flag generated from the dataclass (``--lr``, ``--double``, ``--replay-size``, ...).
 
-``aoi-opt evaluate --checkpoint FILE --episodes N`` scores the greedy policy through
-:func:`aoi_opt.policy.evaluate_policy`, beside any registered policies named with
-``--compare`` (baselines, planners), in one table.
+``aoi-opt evaluate --checkpoint FILE --episodes N`` scores the greedy policy (``--epsilon E``:
+epsilon-greedy) through :func:`aoi_opt.policy.evaluate_policy`, beside any registered policies
+named with ``--compare`` (baselines, planners), in one table.
 
 Wiring (``pyproject.toml``)::
 
@@ -397,6 +397,14 @@ def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_episode_arguments(p, seed="seed of the evaluation episodes and of compared policies")
     p.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.0,
+        metavar="E",
+        help="score each checkpoint epsilon-greedy: a uniform random legal action with"
+        " probability E in [0, 1], drawn from --policy-seed (default: 0, greedy)",
+    )
+    p.add_argument(
         "--compare",
         action="append",
         default=[],
@@ -423,7 +431,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     from .policy import LearnedPolicy
 
     torch.set_num_threads(args.threads)
-    policies = [LearnedPolicy.from_checkpoint(path) for path in args.checkpoint]
+    policies = [LearnedPolicy.from_checkpoint(p, epsilon=args.epsilon) for p in args.checkpoint]
     names = [p.name for p in policies]
     for i, pol in enumerate(policies):  # two checkpoints of one scheme: tell them apart
         if names.count(pol.name) > 1:

@@ -2,8 +2,11 @@
 
 :class:`LearnedPolicy` acts greedily (epsilon = 0) over the legal actions of the networks it is
 given, seeing exactly what its scheme lets it see; a D-MARL policy keeps its own AoI estimates,
-fed only by the clusters it chose itself. It takes no randomness, so the same state always gives
-the same actions.
+fed only by the clusters it chose itself. Greedy, it takes no randomness, so the same state
+always gives the same actions. With ``epsilon`` > 0 it takes, per UAV group and episode, a
+uniform random legal action with that probability, drawn from the generator the scorer hands to
+``reset`` (so the same seed gives the same scores): how a policy holds up under the exploration
+it was trained with.
 
 Entry points for the policy registry (group ``aoi_opt.policies``); option ``checkpoint=PATH``
 gives the trained networks, none gives freshly initialised ones (for the conformance tests)::
@@ -25,7 +28,7 @@ from aoi_opt.policy import BasePolicy
 from aoi_opt.simulator import SwarmSimulator
 
 from .dqn import DQNLearner
-from .errors import CheckpointError
+from .errors import CheckpointError, RLConfigError
 from .schemes import Scheme
 
 __all__ = ["LearnedPolicy", "make_learned_policy", "co_marl", "pco_marl", "d_marl", "c_rl"]
@@ -41,23 +44,38 @@ class LearnedPolicy(BasePolicy):
     scheme : Scheme
         Fresh scheme object of the learner's scheme and instance (holds D-MARL's estimates).
     name : str, optional
-        Name in score tables; default the scheme's name.
+        Name in score tables; default the scheme's name, with ``(eps E)`` when ``epsilon`` > 0.
+    epsilon : float
+        Probability in [0, 1] of a uniform random legal action (0: greedy, the default).
     """
 
-    def __init__(self, learner: DQNLearner, scheme: Scheme, name: str | None = None):
+    def __init__(
+        self,
+        learner: DQNLearner,
+        scheme: Scheme,
+        name: str | None = None,
+        epsilon: float = 0.0,
+    ):
+        epsilon = float(epsilon)
+        if not 0.0 <= epsilon <= 1.0:  # also refuses nan
+            raise RLConfigError("epsilon", f"must be in [0, 1], got {epsilon!r}")
         self.learner = learner
         self.scheme = scheme
-        self.name = name or scheme.name
+        self.epsilon = epsilon
+        self.name = name or (scheme.name + (f" (eps {epsilon:g})" if epsilon else ""))
         self._clusters: np.ndarray | None = None
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, name: str | None = None) -> LearnedPolicy:
-        """The greedy policy stored in a training checkpoint (see :mod:`rl.checkpoint`)."""
+    def from_checkpoint(
+        cls, path: str | Path, name: str | None = None, epsilon: float = 0.0
+    ) -> LearnedPolicy:
+        """The policy stored in a training checkpoint (see :mod:`rl.checkpoint`), greedy unless
+        ``epsilon`` > 0."""
         from .checkpoint import load_checkpoint, restore_learner
 
         ckpt = load_checkpoint(path, with_replay=False)
         learner, scheme, _instance = restore_learner(ckpt)
-        return cls(learner, scheme, name=name)
+        return cls(learner, scheme, name=name, epsilon=epsilon)
 
     @property
     def instance(self) -> Instance:
@@ -78,7 +96,10 @@ class LearnedPolicy(BasePolicy):
 
     def act(self, state):
         legal = self.sim.legal_moves(state)
-        _raw, actions = self.scheme.act(self.learner, state, legal, 0.0, None)
+        rng = self.rng if self.epsilon else None
+        if self.epsilon and rng is None:
+            raise ValueError("an epsilon-greedy policy needs the generator given to reset()")
+        _raw, actions = self.scheme.act(self.learner, state, legal, self.epsilon, rng)
         moves, clusters = self.scheme.decode(actions)
         self._clusters = clusters
         return moves.cpu().numpy(), clusters.cpu().numpy()
