@@ -60,19 +60,18 @@ def score_with_exploration(
     policy's exploration) drawn from ``seed``."""
     if episodes < 1:
         raise AoiOptError(f"episodes: must be an integer >= 1, got {episodes}")
-    n = episodes
     sim = SwarmSimulator(instance)
     aoi = power = 0.0
     distinct = 0
-    for frame in rollout(policy, sim, n, np.random.default_rng(seed)):
+    for frame in rollout(policy, sim, episodes, np.random.default_rng(seed)):
         aoi += float(frame.result.aoi_term.sum())
         power += float(frame.result.power_term.sum())
         clusters = np.sort(np.asarray(frame.clusters), axis=1)  # (B, U)
         distinct += int((np.diff(clusters, axis=1) != 0).sum()) + clusters.shape[0]
-    frames = n * sim.horizon
+    frames = episodes * sim.horizon
     return ExplorationScore(
         policy.name,
-        n,
+        episodes,
         aoi / frames,
         (aoi + power) / frames,
         power / frames,
@@ -90,7 +89,7 @@ def _epsilons(text: str) -> list[float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print one line per epsilon; exit 2 on bad input or an unreadable checkpoint."""
+    """Print one line per epsilon and compared policy; exit 2 on bad input or an unreadable checkpoint."""
     p = argparse.ArgumentParser(
         prog="python -m studies.exploration", description=__doc__.split("\n")[0]
     )
