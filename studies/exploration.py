@@ -89,7 +89,8 @@ def _epsilons(text: str) -> list[float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print one line per epsilon and compared policy; exit 2 on bad input or an unreadable checkpoint."""
+    """Print one line per epsilon and compared policy; exit 2 on bad input or an unreadable
+    checkpoint."""
     p = argparse.ArgumentParser(
         prog="python -m studies.exploration", description=__doc__.split("\n")[0]
     )
@@ -108,13 +109,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.episodes < 1:
             raise AoiOptError(f"--episodes: must be an integer >= 1, got {args.episodes}")
+        greedy = LearnedPolicy.from_checkpoint(args.checkpoint)  # read once, for every epsilon
+        instance = greedy.instance
         for eps in args.epsilons:
-            policy = LearnedPolicy.from_checkpoint(args.checkpoint, epsilon=eps)
+            # The scheme's state (D-MARL's estimates) is reset by every rollout, so it is shared.
+            policy = LearnedPolicy(greedy.learner, greedy.scheme, epsilon=eps)
             n = args.episodes if eps else 1  # greedy is deterministic
-            print(score_with_exploration(policy, policy.instance, n, args.seed).line(), flush=True)
+            print(score_with_exploration(policy, instance, n, args.seed).line(), flush=True)
         for name in args.compare:
-            policy = make_policy(name, policy.instance)
-            score = score_with_exploration(policy, policy.instance, args.episodes, args.seed)
+            score = score_with_exploration(
+                make_policy(name, instance), instance, args.episodes, args.seed
+            )
             print(score.line(), flush=True)
     except (AoiOptError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)

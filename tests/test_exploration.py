@@ -75,6 +75,8 @@ def test_the_command_prints_a_line_per_policy_and_exits_2_on_bad_input(d_marl_ru
     lines = capsys.readouterr().out.strip().splitlines()
     assert [ln.split(":")[0] for ln in lines] == ["d-marl", "d-marl (eps 0.5)", "round-robin"]
     assert "(1 episodes)" in lines[0] and "(3 episodes)" in lines[1]
+    assert main([path, "--epsilons", "", "--episodes", "2", "--compare", "greedy"]) == 0
+    assert [ln.split(":")[0] for ln in capsys.readouterr().out.strip().splitlines()] == ["greedy"]
     for argv in ([path, "--epsilons", "2"], ["/nonexistent/policy.pt"], [path, "--episodes", "0"]):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
