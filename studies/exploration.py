@@ -92,10 +92,16 @@ def main(argv: list[str] | None = None) -> int:
     """Print one line per epsilon and compared policy; exit 2 on bad input or an unreadable
     checkpoint."""
     p = argparse.ArgumentParser(
-        prog="python -m studies.exploration", description=__doc__.split("\n")[0]
+        prog="python -m studies.exploration", description=" ".join(__doc__.split("\n\n")[0].split())
     )
     p.add_argument("checkpoint", help="checkpoint.pt or policy.pt of a training run")
-    p.add_argument("--epsilons", type=_epsilons, default=[0.0, 0.02, 0.05, 0.1], metavar="E,E,...")
+    p.add_argument(
+        "--epsilons",
+        type=_epsilons,
+        default=[0.0, 0.02, 0.05, 0.1],
+        metavar="E,E,...",
+        help="exploration rates in [0, 1], comma-separated (default 0,0.02,0.05,0.1)",
+    )
     p.add_argument("--episodes", type=int, default=20, metavar="N", help="episodes per epsilon > 0")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the exploration")
     p.add_argument(
