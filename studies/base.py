@@ -356,6 +356,7 @@ def run_study(
     progress: bool = True,
     retry_failed: bool = True,
     report_only: bool = False,
+    keep_policies: bool = False,
     log=None,
 ) -> StudyOutcome:
     """Run study ``name`` (its missing cells), then write its CSV, JSON, figures and report.
@@ -375,6 +376,10 @@ def run_study(
         Rerun cells whose earlier record failed.
     report_only : bool
         Run no cell; report on the records already in ``out_dir``.
+    keep_policies : bool
+        Keep the final networks of each learner cell that runs under ``out_dir/policies/``
+        (:func:`studies.runner.kept_policy_path`), for scoring them again later; the cells'
+        keys and records are the same either way.
     """
     t0 = time.perf_counter()
     options = options or StudyOptions()
@@ -385,13 +390,13 @@ def run_study(
     with study_lock(out):  # one study per folder: a second is refused at once
         return _run_locked(
             name, options, study, budget, cells, out, executor, jobs, address, progress,
-            retry_failed, report_only, log, t0,
+            retry_failed, report_only, keep_policies, log, t0,
         )  # fmt: skip
 
 
 def _run_locked(
     name, options, study, budget, cells, out, executor, jobs, address, progress, retry_failed,
-    report_only, log, t0,
+    report_only, keep_policies, log, t0,
 ) -> StudyOutcome:  # fmt: skip
     """:func:`run_study` once the folder's lock is held."""
     meta = {
@@ -416,7 +421,7 @@ def _run_locked(
         summary = run_cells(
             cells,
             out,
-            executor=make_executor(executor, jobs=jobs, address=address),
+            executor=make_executor(executor, jobs, address, keep_policies=keep_policies),
             progress=progress,
             retry_failed=retry_failed,
             log=log,

@@ -34,6 +34,7 @@ studies:
   fig-rate          average AoI against the rate, half and full duplex (paper Fig. Rate)
   fig-uavs          average AoI against the number of UAVs (paper Fig. Number_UAVs)
   table-complexity  time per episode, computations, signalling at U = 3 (paper Table II)
+  learner-settings  DQN settings of the schemes at U = 3 and 10: learning curves, wall time
 
 The defaults are the paper's budgets (100 000 training episodes per learner: hours);
 --quick runs the whole study in minutes at reduced budgets and says so in every output.
@@ -67,6 +68,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--report-only", action="store_true", help="run no cell; report on the finished ones"
+    )
+    p.add_argument(
+        "--keep-policies",
+        action="store_true",
+        help="keep each learner cell's trained networks as OUT/policies/<cell record name>.pt"
+        " (for aoi-opt evaluate --checkpoint); keys and records unchanged",
     )
     p.add_argument(
         "--no-retry-failed",
@@ -107,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         progress=progress,
         retry_failed=args.retry_failed,
         report_only=args.report_only,
+        keep_policies=args.keep_policies,
     )
     s = outcome.summary
     if args.quick:

@@ -98,6 +98,8 @@ class CellSkipped(Exception):
 
 #: Subfolder of a study's output where running jobs keep their checkpoints.
 WORK_FOLDER = "work"
+#: Subfolder of a study's output where ``--keep-policies`` keeps the trained networks.
+POLICIES_FOLDER = "policies"
 
 
 # ---------------------------------------------------------------------- one cell
@@ -213,16 +215,28 @@ def job_workspace(work_dir: str | Path, cells: Sequence[Cell]) -> Path:
     return Path(work_dir) / digest[:20]
 
 
-def run_job(cells: Sequence[Cell], work_dir: str | Path | None = None) -> list[dict[str, Any]]:
+def kept_policy_path(policies_dir: str | Path, cell: Cell) -> Path:
+    """Where ``--keep-policies`` keeps a learner cell's final networks: the cell's record
+    name (:attr:`Cell.filename`) with ``.pt`` for ``.json``, under ``policies_dir``."""
+    return Path(policies_dir) / Path(cell.filename).with_suffix(".pt").name
+
+
+def run_job(
+    cells: Sequence[Cell],
+    work_dir: str | Path | None = None,
+    keep_dir: str | Path | None = None,
+) -> list[dict[str, Any]]:
     """Run one job (:func:`group_jobs`) and return its cells' records, in order.
 
     A job of one cell is :func:`run_cell`. A larger one calls its task's batch function once
     for all cells; each record's ``wall_s`` is its share of the job's time (``job_wall_s``
     the whole, ``job_cells`` how many shared it). A task error fails every cell of the job.
     With ``work_dir``, the batch function keeps its checkpoints in :func:`job_workspace` and
-    resumes from them; the folder is removed once the job's records are made.
+    resumes from them; the folder is removed once the job's records are made. With
+    ``keep_dir``, it also writes each cell's trained networks to :func:`kept_policy_path`
+    (the batch function's ``keep``), which stay when the workspace goes.
     """
-    if len(cells) == 1 and (work_dir is None or job_key(cells[0]) is None):
+    if len(cells) == 1 and (job_key(cells[0]) is None or (work_dir is None and keep_dir is None)):
         return [run_cell(cells[0])]
     from .tasks import BATCHED
 
@@ -232,7 +246,10 @@ def run_job(cells: Sequence[Cell], work_dir: str | Path | None = None) -> list[d
     try:
         batch = BATCHED[cells[0].task][1]
         params = [cell.params for cell in cells]
-        results = batch(params) if workspace is None else batch(params, workspace=workspace)
+        kwargs: dict[str, Any] = {} if workspace is None else {"workspace": workspace}
+        if keep_dir is not None:
+            kwargs["keep"] = [kept_policy_path(keep_dir, cell) for cell in cells]
+        results = batch(params, **kwargs)
         outcome = []
         for cell, result in zip(cells, results, strict=True):
             result = jsonable(result)
@@ -281,7 +298,8 @@ _WORKER_BYTES = 300 << 20
 class _Worker:
     """One ``python -m studies.worker`` child and the job it is running (None when idle)."""
 
-    def __init__(self):
+    def __init__(self, keep_policies: bool = False):
+        self.keep_policies = keep_policies
         env = dict(os.environ)
         # One thread per worker: the cells are the parallelism. Set before BLAS/torch load.
         env.update({v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
@@ -310,10 +328,12 @@ class _Worker:
         for path in self.paths:  # a stale (failed or invalid) record must not pass as new
             path.unlink(missing_ok=True)
         self.job, self.t0 = job, time.perf_counter()
+        out = Path(cell_dir).parent
         msg = {
             "cells": [dataclasses.asdict(cell) for cell in job],
             "paths": [str(p) for p in self.paths],
-            "work": str(Path(cell_dir).parent / WORK_FOLDER),
+            "work": str(out / WORK_FOLDER),
+            "keep": str(out / POLICIES_FOLDER) if self.keep_policies else None,
         }
         self.proc.stdin.write(json.dumps(msg) + "\n")
         self.proc.stdin.flush()
@@ -348,14 +368,18 @@ class LocalExecutor:
     ----------
     jobs : int, optional
         Worker processes; default ``os.cpu_count()``.
+    keep_policies : bool
+        Keep each learner cell's final networks under ``OUT/policies/``
+        (:func:`kept_policy_path`); the cells' keys and records do not change.
     """
 
     name = "local"
 
-    def __init__(self, jobs: int | None = None):
+    def __init__(self, jobs: int | None = None, keep_policies: bool = False):
         if jobs is not None and jobs < 1:
             raise AoiOptError(f"--jobs: got {jobs}; must be >= 1")
         self.jobs = jobs or os.cpu_count() or 1
+        self.keep_policies = keep_policies
 
     def run(self, cells: Sequence[Cell], cell_dir: Path) -> Iterator[tuple[Cell, dict]]:
         """Yield ``(cell, record)`` as each cell finishes (in completion order).
@@ -393,7 +417,7 @@ class LocalExecutor:
                         if idle:
                             worker = idle.pop()
                         else:
-                            worker = _Worker()
+                            worker = _Worker(self.keep_policies)
                             everyone.append(worker)
                             sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
                         job = queue.pop(0)
@@ -480,11 +504,15 @@ class RayExecutor:
         local instance of ``jobs`` CPUs.
     jobs : int, optional
         CPUs of the local instance (default: every core); ignored with ``address``.
+    keep_policies : bool
+        As :class:`LocalExecutor`'s; the files are written on the node that ran the job.
     """
 
     name = "ray"
 
-    def __init__(self, address: str | None = None, jobs: int | None = None):
+    def __init__(
+        self, address: str | None = None, jobs: int | None = None, keep_policies: bool = False
+    ):
         try:
             import ray  # noqa: F401
         except ImportError:
@@ -496,6 +524,7 @@ class RayExecutor:
             raise AoiOptError(f"--jobs: got {jobs}; must be >= 1")
         self.address = address
         self.jobs = jobs
+        self.keep_policies = keep_policies
 
     def run(self, cells: Sequence[Cell], cell_dir: Path) -> Iterator[tuple[Cell, dict]]:
         """Yield ``(cell, record)`` as each Ray task finishes (the driver writes the records)."""
@@ -515,10 +544,11 @@ class RayExecutor:
             ray.init(**kwargs)
         remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
         work = str(Path(cell_dir).parent / WORK_FOLDER)  # on the node that runs the job
+        keep = str(Path(cell_dir).parent / POLICIES_FOLDER) if self.keep_policies else None
         t0 = time.perf_counter()
         pending: dict = {}
         try:
-            pending = {remote.remote(job, work): job for job in group_jobs(cells)}
+            pending = {remote.remote(job, work, keep): job for job in group_jobs(cells)}
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 for ref in done:
@@ -536,14 +566,16 @@ class RayExecutor:
                 ray.shutdown()
 
 
-def make_executor(name: str, jobs: int | None = None, address: str | None = None):
+def make_executor(
+    name: str, jobs: int | None = None, address: str | None = None, keep_policies: bool = False
+):
     """The executor called ``name`` (:data:`EXECUTORS`)."""
     if name == "local":
         if address is not None:
             raise AoiOptError("--address needs --executor ray")
-        return LocalExecutor(jobs)
+        return LocalExecutor(jobs, keep_policies=keep_policies)
     if name == "ray":
-        return RayExecutor(address=address, jobs=jobs)
+        return RayExecutor(address=address, jobs=jobs, keep_policies=keep_policies)
     raise AoiOptError(f"--executor: got {name!r}; allowed: {', '.join(EXECUTORS)}")
 
 

@@ -136,7 +136,11 @@ def learner_task(params: dict) -> dict:
     return learner_seeds_task([params])[0]
 
 
-def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = None) -> list[dict]:
+def learner_seeds_task(
+    params_list: list[dict],
+    workspace: str | Path | None = None,
+    keep: list[str | Path] | None = None,
+) -> list[dict]:
     """:func:`learner_task` for cells that differ only in ``seed``, trained as one batch.
 
     The seeds are trained together in one process, as one stack of networks
@@ -150,6 +154,10 @@ def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = N
     ``eval_every`` episodes, else every tenth of the budget) and continues from them when the
     folder already holds one: a job stopped part-way resumes, and its result equals that of
     an uninterrupted job (the trainer resumes exactly), timings counted over both parts.
+
+    With ``keep`` (one path per cell), each seed's final networks are written there as a
+    policy file (a ``policy.pt`` without the replay: ``aoi-opt evaluate --checkpoint PATH``),
+    before the cell is scored.
     """
     import torch
 
@@ -168,6 +176,12 @@ def learner_seeds_task(params_list: list[dict], workspace: str | Path | None = N
     result = trainer.train(progress=False, evaluate=config.eval_every > 0)
     if result.interrupted:
         raise KeyboardInterrupt
+    if keep is not None:
+        if len(keep) != len(params_list):
+            raise ValueError(f"keep: {len(keep)} paths for {len(params_list)} cells")
+        for index, path in enumerate(keep):
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            trainer.save_seed(index, path, include_replay=False)
     train_wall, train_cpu = trainer.elapsed()
     out = []
     for index, (params, run) in enumerate(zip(params_list, result.runs, strict=True)):

@@ -5,11 +5,12 @@ sends one JSON line per job (one cell, or the cells that run together, see
 :func:`studies.runner.group_jobs`)::
 
     {"cells": [{"study": ..., "key": ..., "task": ..., "config": ...}, ...],
-     "paths": ["OUT/cells/F.json", ...], "work": "OUT/work"}
+     "paths": ["OUT/cells/F.json", ...], "work": "OUT/work", "keep": "OUT/policies" or null}
 
 The worker runs the job (:func:`studies.runner.run_job`; a job of seeds trained together keeps
-its checkpoints under ``work`` while it runs and resumes from them), writes each record to its path
-atomically *itself*, so that a finished job survives the death of the driver, and answers
+its checkpoints under ``work`` while it runs and resumes from them, and writes its trained
+networks under ``keep`` when that is given), writes each record to its path atomically
+*itself*, so that a finished job survives the death of the driver, and answers
 one JSON line ``{"keys": [KEY, ...]}`` (with ``"interrupted": true`` when the job was
 stopped by SIGTERM or Ctrl-C, after which it exits with status 130 and writes no record; a
 training run stopped so has written an exact checkpoint first). End of input
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         job = [Cell(**cell) for cell in msg["cells"]]
         keys = [cell.key for cell in job]
         try:
-            records = run_job(job, msg.get("work"))
+            records = run_job(job, msg.get("work"), msg.get("keep"))
         except KeyboardInterrupt:
             answers.write(json.dumps({"keys": keys, "interrupted": True}) + "\n")
             return INTERRUPTED_STATUS

@@ -107,3 +107,46 @@ def test_a_job_stopped_part_way_resumes_from_its_workspace(tmp_path, monkeypatch
     records = run_job(cells, tmp_path / "work")
     assert [r["status"] for r in records] == ["ok", "ok"] and not workspace.exists()
     assert records[0]["result"]["objective"] == whole[0]["objective"]
+
+
+def test_kept_policies_score_as_their_records_and_change_no_record(tmp_path):
+    from aoi_opt.policy import evaluate_policy
+    from rl.policy import make_learned_policy
+    from studies.runner import kept_policy_path
+    from studies.tasks import build_instance
+
+    cells = [_learner(0), _learner(1), _policy()]
+    kept = run_cells(
+        cells,
+        tmp_path / "kept",
+        LocalExecutor(jobs=1, keep_policies=True),
+        progress=False,
+        log=lambda s: None,
+    )
+    plain = run_cells(cells, tmp_path / "plain", LocalExecutor(jobs=1), progress=False)
+    assert not kept.failed and not plain.failed
+    assert not (tmp_path / "plain" / "policies").exists()
+    files = sorted(p.name for p in (tmp_path / "kept" / "policies").iterdir())
+    assert files == sorted(kept_policy_path(".", c).name for c in cells[:2])
+    assert not any((tmp_path / "kept" / "work").iterdir())  # the workspaces went
+    for cell, record, other in zip(cells, kept.records, plain.records, strict=True):
+        assert record["key"] == other["key"]
+        assert record["result"]["objective"] == other["result"]["objective"]
+        if cell.task != "learner":
+            continue
+        inst = build_instance(cell.params["instance"])
+        policy = make_learned_policy(
+            inst, cell.params["method"], str(kept_policy_path(tmp_path / "kept/policies", cell))
+        )
+        score = evaluate_policy(policy, inst, episodes=8, seed=cell.params["seed"])
+        assert score.objective == record["result"]["objective"]
+        assert score.average_aoi == record["result"]["average_aoi"]
+
+
+def test_run_job_keeps_a_policy_without_a_workspace(tmp_path):
+    from studies.runner import kept_policy_path
+
+    cell = _learner(2)
+    [record] = run_job([cell], keep_dir=tmp_path)
+    assert record["status"] == "ok"
+    assert [p.name for p in tmp_path.iterdir()] == [kept_policy_path(tmp_path, cell).name]
