@@ -23,6 +23,7 @@ import importlib
 import sys
 import time
 import typing
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -34,7 +35,7 @@ from aoi_opt.validate import as_float, as_int, as_list
 
 from .cells import Cell, jsonable
 from .outputs import write_cells_csv, write_cells_json
-from .runner import RunSummary, make_executor, run_cells, study_lock
+from .runner import RunSummary, make_executor, run_cells, select_cells, study_lock
 
 __all__ = [
     "StudyOptions",
@@ -357,6 +358,7 @@ def run_study(
     retry_failed: bool = True,
     report_only: bool = False,
     keep_policies: bool = False,
+    only: Sequence[str] = (),
     log=None,
 ) -> StudyOutcome:
     """Run study ``name`` (its missing cells), then write its CSV, JSON, figures and report.
@@ -380,23 +382,27 @@ def run_study(
         Keep the final networks of each learner cell that runs under ``out_dir/policies/``
         (:func:`studies.runner.kept_policy_path`), for scoring them again later; the cells'
         keys and records are the same either way.
+    only : sequence of str
+        Key patterns (``"co-marl/*/s1"``): run only the matching cells
+        (:func:`studies.runner.select_cells`); the report covers every finished cell.
     """
     t0 = time.perf_counter()
     options = options or StudyOptions()
     study = get_study(name)
     budget = study.budget(options)
     cells = study.cells(budget)
+    select_cells(cells, only)  # a pattern that matches no cell is refused before any runs
     out = Path(out_dir) if out_dir is not None else Path("runs") / name
     with study_lock(out):  # one study per folder: a second is refused at once
         return _run_locked(
             name, options, study, budget, cells, out, executor, jobs, address, progress,
-            retry_failed, report_only, keep_policies, log, t0,
+            retry_failed, report_only, keep_policies, only, log, t0,
         )  # fmt: skip
 
 
 def _run_locked(
     name, options, study, budget, cells, out, executor, jobs, address, progress, retry_failed,
-    report_only, keep_policies, log, t0,
+    report_only, keep_policies, only, log, t0,
 ) -> StudyOutcome:  # fmt: skip
     """:func:`run_study` once the folder's lock is held."""
     meta = {
@@ -425,6 +431,7 @@ def _run_locked(
             progress=progress,
             retry_failed=retry_failed,
             log=log,
+            only=only,
         )
     records = summary.records
     files = [

@@ -70,6 +70,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--report-only", action="store_true", help="run no cell; report on the finished ones"
     )
     p.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="run only the cells whose key matches (shell pattern, repeatable), e.g."
+        " 'co-marl/half-R15/s1' or '*/s0'; the report covers every finished cell",
+    )
+    p.add_argument(
         "--keep-policies",
         action="store_true",
         help="keep each learner cell's trained networks as OUT/policies/<cell record name>.pt"
@@ -115,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         retry_failed=args.retry_failed,
         report_only=args.report_only,
         keep_policies=args.keep_policies,
+        only=args.only,
     )
     s = outcome.summary
     if args.quick:

@@ -34,6 +34,7 @@ Executors
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import hashlib
 import importlib
 import json
@@ -67,6 +68,8 @@ __all__ = [
     "run_job",
     "job_workspace",
     "WORK_FOLDER",
+    "POLICIES_FOLDER",
+    "kept_policy_path",
     "group_jobs",
     "job_key",
     "failed_record",
@@ -77,6 +80,7 @@ __all__ = [
     "EXECUTORS",
     "RunSummary",
     "run_cells",
+    "select_cells",
     "read_record",
     "record_problem",
     "result_problem",
@@ -740,6 +744,7 @@ def run_cells(
     progress: bool = True,
     retry_failed: bool = True,
     log=None,
+    only: Sequence[str] = (),
 ) -> RunSummary:
     """Run every cell that has no finished record under ``out_dir/cells`` and return all records.
 
@@ -757,17 +762,42 @@ def run_cells(
         Rerun cells whose record says ``failed`` (default); False keeps those records.
     log : callable, optional
         Called with one line per finished cell (default: printed on stderr, through tqdm).
+    only : sequence of str
+        Key patterns (:func:`fnmatch.fnmatchcase`, e.g. ``"co-marl/*/s1"``): when given, only
+        the cells whose key matches one of them run; the others' finished records are still
+        returned (:func:`select_cells`).
     """
     cells = list(cells)
     keys = [c.key for c in cells]
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise AoiOptError(f"duplicate cell keys: {', '.join(dup[:5])}")
+    runnable = select_cells(cells, only)
     with study_lock(out_dir):
-        return _run_cells(cells, Path(out_dir), executor, progress, retry_failed, log)
+        return _run_cells(cells, runnable, Path(out_dir), executor, progress, retry_failed, log)
 
 
-def _run_cells(cells, out_dir, executor, progress, retry_failed, log) -> RunSummary:
+def select_cells(cells: Sequence[Cell], only: Sequence[str]) -> set[str]:
+    """Keys of the ``cells`` that match one of the key patterns ``only`` (all when empty).
+
+    Raises
+    ------
+    AoiOptError
+        When a pattern matches no cell (naming it and an example key).
+    """
+    if not only:
+        return {c.key for c in cells}
+    chosen: set[str] = set()
+    for pattern in only:
+        hits = {c.key for c in cells if fnmatch.fnmatchcase(c.key, pattern)}
+        if not hits:
+            example = f"; keys look like {cells[0].key!r}" if cells else ""
+            raise AoiOptError(f"--only: {pattern!r} matches no cell of this study{example}")
+        chosen |= hits
+    return chosen
+
+
+def _run_cells(cells, runnable, out_dir, executor, progress, retry_failed, log) -> RunSummary:
     cell_dir = out_dir / "cells"
     cell_dir.mkdir(parents=True, exist_ok=True)
     executor = executor if executor is not None else LocalExecutor()
@@ -779,7 +809,7 @@ def _run_cells(cells, out_dir, executor, progress, retry_failed, log) -> RunSumm
             rec.get("status") in _DONE or (rec.get("status") == "failed" and not retry_failed)
         ):
             records[cell.key] = rec
-        else:
+        elif cell.key in runnable:
             todo.append(cell)
     reused = len(records)
     bar = None
@@ -787,7 +817,10 @@ def _run_cells(cells, out_dir, executor, progress, retry_failed, log) -> RunSumm
         from tqdm.auto import tqdm
 
         bar = tqdm(
-            total=len(cells), initial=reused, unit="cell", desc=cells[0].study if cells else ""
+            total=reused + len(todo),
+            initial=reused,
+            unit="cell",
+            desc=cells[0].study if cells else "",
         )
     if log is None:
 
@@ -799,6 +832,8 @@ def _run_cells(cells, out_dir, executor, progress, retry_failed, log) -> RunSumm
 
     if reused:
         log(f"resuming: {reused} of {len(cells)} cells already done")
+    if len(runnable) < len(cells):
+        log(f"--only: {len(todo)} of the {len(cells) - reused} cells left to run are selected")
     t0 = time.perf_counter()
     n = reused
     try:

@@ -198,6 +198,14 @@ def test_bad_budgets_name_the_field(capsys, tmp_path, study, budget, needle):
     assert not (tmp_path / "s" / "cells").exists()  # refused before any cell
 
 
+def test_an_only_pattern_that_matches_no_cell_is_refused_before_any_cell(capsys, tmp_path):
+    argv = ["study", "optimality-gap", "--quick", "--out", tmp_path / "s", "--only", "nope/*"]
+    rc, err = run_cli(capsys, argv)
+    assert rc == 2 and "--only: 'nope/*' matches no cell of this study" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "s").exists()
+
+
 @pytest.mark.parametrize(
     "argv, needle",
     [

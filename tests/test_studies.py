@@ -93,6 +93,23 @@ def test_resume_skips_finished_cells(tmp_path):
     assert [r["result"]["square"] for r in again.records] == [0, 1, 4, 9, 16, 25]
 
 
+def test_only_runs_the_matching_cells_and_returns_every_finished_record(tmp_path):
+    log, out = tmp_path / "log", tmp_path / "out"
+    cells = _cells(log, 5)
+    first = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None,
+                      only=["c/1", "c/[34]"])  # fmt: skip
+    assert first.ran == 3 and _executions(log) == [1, 3, 4]
+    assert [r["key"] for r in first.records] == ["c/1", "c/3", "c/4"]
+    # Another selection runs its own cells and returns the earlier ones with them, in order.
+    second = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None,
+                       only=["c/0"])  # fmt: skip
+    assert second.ran == 1 and second.reused == 3
+    assert [r["key"] for r in second.records] == ["c/0", "c/1", "c/3", "c/4"]
+    with pytest.raises(AoiOptError, match=r"--only: 'd/\*' matches no cell.*'c/0'"):
+        run_cells(cells, out, LocalExecutor(jobs=1), progress=False, only=["d/*"])
+    assert _executions(log) == [1, 3, 4, 0]
+
+
 def test_stopped_sweep_resumes_where_it_stopped(tmp_path):
     log, out, stop = tmp_path / "log", tmp_path / "out", tmp_path / "stop"
     cells = _cells(log, 5, stop_file=str(stop))
