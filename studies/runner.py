@@ -805,8 +805,10 @@ def _run_cells(cells, runnable, out_dir, executor, progress, retry_failed, log) 
     todo: list[Cell] = []
     for cell in cells:
         rec = read_record(cell_dir / cell.filename, cell)  # an invalid record reruns
+        # A failed record is kept where it is not retried: by choice, or outside ``only``.
+        keep_failed = not retry_failed or cell.key not in runnable
         if rec is not None and (
-            rec.get("status") in _DONE or (rec.get("status") == "failed" and not retry_failed)
+            rec.get("status") in _DONE or (rec.get("status") == "failed" and keep_failed)
         ):
             records[cell.key] = rec
         elif cell.key in runnable:

@@ -105,9 +105,17 @@ def test_only_runs_the_matching_cells_and_returns_every_finished_record(tmp_path
                        only=["c/0"])  # fmt: skip
     assert second.ran == 1 and second.reused == 3
     assert [r["key"] for r in second.records] == ["c/0", "c/1", "c/3", "c/4"]
+    # A failed record outside the selection is reported, not rerun.
+    failing = _cells(log, 5, fail=[2])
+    third = run_cells(failing, tmp_path / "f", LocalExecutor(jobs=1), progress=False,
+                      log=lambda s: None, only=["c/[0-3]"])  # fmt: skip
+    assert third.failed == ["c/2"]
+    fourth = run_cells(failing, tmp_path / "f", LocalExecutor(jobs=1), progress=False,
+                       log=lambda s: None, only=["c/4"])  # fmt: skip
+    assert fourth.ran == 1 and fourth.failed == ["c/2"] and len(fourth.records) == 5
     with pytest.raises(AoiOptError, match=r"--only: 'd/\*' matches no cell.*'c/0'"):
         run_cells(cells, out, LocalExecutor(jobs=1), progress=False, only=["d/*"])
-    assert _executions(log) == [1, 3, 4, 0]
+    assert _executions(log) == [1, 3, 4, 0, 0, 1, 2, 3, 4]
 
 
 def test_stopped_sweep_resumes_where_it_stopped(tmp_path):
