@@ -225,6 +225,13 @@ def kept_policy_path(policies_dir: str | Path, cell: Cell) -> Path:
     return Path(policies_dir) / Path(cell.filename).with_suffix(".pt").name
 
 
+def job_folders(cell_dir: str | Path, keep_policies: bool) -> tuple[str, str | None]:
+    """The ``work_dir`` and ``keep_dir`` of :func:`run_job` for a study whose records go to
+    ``cell_dir`` (``OUT/cells``): ``OUT/work``, and ``OUT/policies`` or None."""
+    out = Path(cell_dir).parent
+    return str(out / WORK_FOLDER), str(out / POLICIES_FOLDER) if keep_policies else None
+
+
 def run_job(
     cells: Sequence[Cell],
     work_dir: str | Path | None = None,
@@ -302,8 +309,7 @@ _WORKER_BYTES = 300 << 20
 class _Worker:
     """One ``python -m studies.worker`` child and the job it is running (None when idle)."""
 
-    def __init__(self, keep_policies: bool = False):
-        self.keep_policies = keep_policies
+    def __init__(self):
         env = dict(os.environ)
         # One thread per worker: the cells are the parallelism. Set before BLAS/torch load.
         env.update({v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
@@ -327,17 +333,17 @@ class _Worker:
         self.paths: list[Path] = []
         self.t0 = 0.0
 
-    def send(self, job: list[Cell], cell_dir: Path) -> None:
+    def send(self, job: list[Cell], cell_dir: Path, keep_policies: bool = False) -> None:
         self.paths = [Path(cell_dir) / cell.filename for cell in job]
         for path in self.paths:  # a stale (failed or invalid) record must not pass as new
             path.unlink(missing_ok=True)
         self.job, self.t0 = job, time.perf_counter()
-        out = Path(cell_dir).parent
+        work, keep = job_folders(cell_dir, keep_policies)
         msg = {
             "cells": [dataclasses.asdict(cell) for cell in job],
             "paths": [str(p) for p in self.paths],
-            "work": str(out / WORK_FOLDER),
-            "keep": str(out / POLICIES_FOLDER) if self.keep_policies else None,
+            "work": work,
+            "keep": keep,
         }
         self.proc.stdin.write(json.dumps(msg) + "\n")
         self.proc.stdin.flush()
@@ -421,12 +427,12 @@ class LocalExecutor:
                         if idle:
                             worker = idle.pop()
                         else:
-                            worker = _Worker(self.keep_policies)
+                            worker = _Worker()
                             everyone.append(worker)
                             sel.register(worker.proc.stdout, selectors.EVENT_READ, worker)
                         job = queue.pop(0)
                         try:
-                            worker.send(job, Path(cell_dir))
+                            worker.send(job, Path(cell_dir), self.keep_policies)
                         except OSError:  # it died while idle: the job never reached it
                             queue.insert(0, job)
                             drop(worker)
@@ -547,8 +553,7 @@ class RayExecutor:
                 kwargs["runtime_env"] = {"env_vars": env}
             ray.init(**kwargs)
         remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        work = str(Path(cell_dir).parent / WORK_FOLDER)  # on the node that runs the job
-        keep = str(Path(cell_dir).parent / POLICIES_FOLDER) if self.keep_policies else None
+        work, keep = job_folders(cell_dir, self.keep_policies)  # on the node that runs the job
         t0 = time.perf_counter()
         pending: dict = {}
         try:
