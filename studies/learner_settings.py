@@ -103,6 +103,11 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # times the step size.
     "1/4 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 4},
     "1/16 double p1-reward lr 1e-3": {**_P1_DEFAULTS, "lr": 1e-3},
+    # The defaults with the step size falling linearly to a tenth over the second half of the
+    # run (lr_decay_to 0.1, the default above 25 clusters), on the paper scenario, where the
+    # probes at 20 000 episodes (results/decay-u10-probes, decay-u3-probes) lowered Co- and
+    # PCo-MARL's final P1.
+    "1/16 double p1-reward decay": {**_P1_DEFAULTS, "lr_decay_to": 0.1},
     # The candidate that leaves the steps per frame to the budget rule (1/16 up to 25
     # clusters, (C / 25)^2 times more above: rl.config.min_updates_per_frame), to check that
     # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
