@@ -30,7 +30,9 @@ choice, made to learn well on the batched trainer and written down here:
   "Learner settings"): at 20 000 episodes of the paper scenario they bring Co- and PCo-MARL
   at U = 10 from P1 about 5 (the earlier 1/64 without Double DQN, worse than the random walk)
   to about 1.85, at four times the gradient steps;
-* epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames;
+* epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames, and the
+  step size falls linearly over the second half from ``lr`` to a tenth of it at the last frame
+  (``lr_decay_to`` 0.1, :data:`DEFAULT_LR_DECAY_TO`; 1 gives the paper's constant step);
 * hard target updates every 250 gradient steps (soft updates with ``tau`` as an option);
 * rewards are multiplied by ``reward_scale`` = 0.1 before learning (a positive scale changes no
   greedy policy);
@@ -65,7 +67,7 @@ __all__ = [
     "budget_defaults",
     "min_updates_per_frame",
     "default_replay_size",
-    "default_lr_decay_to",
+    "DEFAULT_LR_DECAY_TO",
     "saved_dqn_config",
 ]
 
@@ -81,6 +83,25 @@ MAX_REPLAY = 10**7
 MAX_ENVS = 10**5
 MAX_JOINT_ACTIONS = 1 << 22
 MAX_N_STEP = 64
+
+#: Step size at the last training frame, as a fraction of ``lr``, reached linearly from the
+#: end of epsilon's decay (half the run). The paper keeps a constant step (1). Why a tenth:
+#: at C = 38 clusters (half duplex at 20 Mbps, U = 10, 20 000 episodes) PCo-MARL collapsed on
+#: both instances at a constant 1e-4 (its training average AoI jumped 2.87 -> 6.39 within 400
+#: episodes, 6 500-6 800 episodes after epsilon reached its floor, then its TD loss grew from
+#: 0.0005 to 762 and 3 255 and its greedy AoI ended at 10.8 and 6.4, the random walk's 4.08 and
+#: 4.10); with the decay neither did, and the greedy AoI ended at 2.614 and 2.598 (greedy
+#: planner 2.405 and 2.406), below the 2.841 and 2.936 of a constant 5e-5
+#: (``results/fig-rate-diag/``). On the paper scenario (12 clusters, 20 000 episodes) it
+#: lowered Co- and PCo-MARL's final P1 at U = 10 on all six instance-scheme pairs probed
+#: (1.613-1.660 against 1.640-1.733 at a constant step; four of six below the greedy
+#: planner) and at U = 3 on three of four (``results/decay-u10-probes/``,
+#: ``decay-u3-probes/``); D-MARL's P1 fell at U = 3 (3.81 against 4.21) and was level at
+#: U = 10 over three instances (mean -0.3%). In short runs (400 episodes of the small
+#: scenario, training seeds 0-11) it leaves Co-MARL level (mean P1 1.804 against 1.803) and
+#: lowers PCo-MARL's mean (1.858 against 1.872). It was first the default above 25 clusters
+#: only; the cells of the figures made before it came to every cluster count name 1.
+DEFAULT_LR_DECAY_TO = 0.1
 
 #: Per-UAV rewards of the MARL schemes (:class:`rl.schemes.Scheme`).
 REWARDS: tuple[str, ...] = ("paper", "p1")
@@ -144,11 +165,10 @@ class DQNConfig(_Config):
     eps_start: float = _f(1.0, "exploration rate at the start")
     eps_end: float = _f(0.05, "exploration rate after the decay")
     eps_decay: float = _f(0.5, "fraction of the training frames over which epsilon decays linearly")
-    lr_decay_to: float | None = _f(
-        None,
+    lr_decay_to: float = _f(
+        DEFAULT_LR_DECAY_TO,
         "step size at the end of training, as a fraction of lr, reached linearly from the end of "
-        "epsilon's decay (1: constant, the paper; none: from the cluster count)",
-        float,
+        "epsilon's decay (1: constant, the paper's)",
     )
     target_update: str = _f("hard", "target network update: 'hard' (copy) or 'soft' (Polyak)")
     target_period: int = _f(250, "gradient steps between hard target updates")
@@ -193,8 +213,7 @@ class DQNConfig(_Config):
         _int_at_least(self, "target_period", 1)
         _int_at_least(self, "n_step", 1, MAX_N_STEP)
         _unit_interval(self, "eps_start", "eps_end", "eps_decay", "tau")
-        if self.lr_decay_to is not None:
-            _unit_interval(self, "lr_decay_to")
+        _unit_interval(self, "lr_decay_to")
         _choice(self, "reward", REWARDS)
         for name in ("double", "reward_centering", "bootstrap_at_horizon"):
             if not isinstance(getattr(self, name), bool):
@@ -291,9 +310,6 @@ MAX_LEARNING_STARTS = 2_000
 #: Replay capacity (frames per learner) up to CLUSTERS_AT_FLOOR clusters; above, it grows as
 #: the floor of the steps per frame does.
 REPLAY_AT_FLOOR = 100_000
-#: Step size at the end of training as a fraction of lr (rl.config.default_lr_decay_to): the
-#: paper's constant step up to CLUSTERS_AT_FLOOR clusters, a decay to a tenth above.
-LR_DECAY_TO_ABOVE_FLOOR = 0.1
 #: The paper's learning rate, and the one of short runs: runs of fewer than
 #: SHORT_RUN_STEPS / MIN_UPDATES_PER_FRAME = 160 000 frames, which take about 10 000 gradient
 #: steps in all (at 1e-4 the networks barely move in so few steps).
@@ -342,28 +358,6 @@ def default_replay_size(clusters: int) -> int:
     return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
 
 
-def default_lr_decay_to(clusters: int) -> float:
-    """Step size at the end of training, as a fraction of ``lr``, on ``clusters`` clusters.
-
-    1 (the paper's constant step) up to :data:`CLUSTERS_AT_FLOOR` = 25 clusters; above, 0.1:
-    the step falls linearly from ``lr`` where epsilon's decay ends (half the run) to a tenth of
-    it at the end. Why: at C = 38 (half duplex at 20 Mbps, U = 10, 20 000 episodes, the replay of
-    :func:`default_replay_size`) PCo-MARL collapsed on both instances at a constant 1e-4: its
-    training average AoI jumped (2.87 -> 6.39 within 400 episodes) 6 500-6 800 episodes after
-    epsilon reached its floor, then its TD loss grew from 0.0005 to 762 and 3 255 and its greedy
-    AoI ended at 10.8 and 6.4 (random walk 4.08 and 4.10). With the step falling to a tenth
-    over the second half neither did (TD loss at its lowest near the end, 0.0005), and the
-    greedy AoI fell from 3.10 and 3.19 at 10 000 episodes to 2.614 and 2.598 at the end
-    (greedy planner 2.405 and 2.406), below the 2.841 and 2.936 of a constant 5e-5. Two rules
-    that did not hold: a constant step of 1e-4 * (25 / C)^2 (4.3e-5) kept PCo-MARL stable but
-    stopped Co-MARL from learning at all (training average at the random walk's for 8 800
-    episodes), and an exploration floor of 0.05 * (C / 25)^2 (0.116) left both PCo-MARL runs
-    diverging (onsets 16 000 and 15 552). The runs: ``results/fig-rate-diag/``.
-    """
-    above_floor = min_updates_per_frame(clusters) > MIN_UPDATES_PER_FRAME  # checks clusters too
-    return LR_DECAY_TO_ABOVE_FLOOR if above_floor else 1.0
-
-
 #: DQN settings added after runs were saved, with the value the runs saved before them trained
 #: with (a checkpoint or record without the field was trained so): the paper's reward, a
 #: constant step.
@@ -395,8 +389,6 @@ def budget_defaults(
       tenth of its frames;
     * ``replay_size`` = :func:`default_replay_size` (``clusters``): 100 000 frames up to 25
       clusters, 100 000 * (C / 25)^2 above;
-    * ``lr_decay_to`` = :func:`default_lr_decay_to` (``clusters``): 1 (a constant step) up to
-      25 clusters, 0.1 above (the step falls to a tenth over the run's second half);
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
       400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
       robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
@@ -414,8 +406,6 @@ def budget_defaults(
         )
     if dqn.replay_size is None:
         changes["replay_size"] = default_replay_size(clusters)
-    if dqn.lr_decay_to is None:
-        changes["lr_decay_to"] = default_lr_decay_to(clusters)
     if dqn.learning_starts is None:
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
     if dqn.lr is None:

@@ -103,21 +103,20 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # times the step size.
     "1/4 double p1-reward": {**_P1_DEFAULTS, "updates_per_frame": 1 / 4},
     "1/16 double p1-reward lr 1e-3": {**_P1_DEFAULTS, "lr": 1e-3},
-    # The defaults with the step size falling linearly to a tenth over the second half of the
-    # run (lr_decay_to 0.1, the default above 25 clusters), on the paper scenario, where the
-    # probes at 20 000 episodes (results/decay-u10-probes, decay-u3-probes) lowered Co- and
-    # PCo-MARL's final P1.
+    # The step size falling linearly to a tenth over the second half of the run (lr_decay_to
+    # 0.1): the defaults since the probes at 20 000 episodes (results/decay-u10-probes,
+    # decay-u3-probes) lowered Co- and PCo-MARL's final P1 with it on the paper scenario.
     "1/16 double p1-reward decay": {**_P1_DEFAULTS, "lr_decay_to": 0.1},
     # The candidate that leaves the steps per frame to the budget rule (1/16 up to 25
     # clusters, (C / 25)^2 times more above: rl.config.min_updates_per_frame), to check that
     # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
     SIZE_FOLLOWING: {"double": True, "reward": "p1"},
 }
-# Every candidate above was run with a replay of 100 000 frames and a constant step size, the
-# defaults before the replay grew and the step came to decay with the cluster count
-# (rl.config.default_replay_size, default_lr_decay_to); naming them keeps their meaning. The
-# last candidate leaves the steps, the replay and the step's decay to the budget: the defaults
-# at every cluster count.
+# Every candidate above but the decay was run with a replay of 100 000 frames and a constant
+# step size, the defaults before the replay came to grow with the cluster count
+# (rl.config.default_replay_size) and the step to decay (rl.config.DEFAULT_LR_DECAY_TO);
+# naming them keeps their meaning. The last candidate leaves the steps, the replay and the
+# step's decay to the defaults: the defaults at every cluster count.
 for _settings in CANDIDATES.values():
     _settings.setdefault("replay_size", 100_000)
     _settings.setdefault("lr_decay_to", 1.0)
@@ -145,7 +144,8 @@ class SettingsBudget(Budget):
     uavs: tuple[int, ...] = (3, 10)
     methods: tuple[str, ...] = ("co-marl", "pco-marl", "d-marl")
     #: Every candidate but the size-following ones, which on the paper scenario (12 clusters)
-    #: train exactly as "1/16 double p1-reward" does.
+    #: train exactly as "1/16 double p1-reward" (SIZE_FOLLOWING) and "1/16 double p1-reward
+    #: decay" (SIZE_FOLLOWING_REPLAY, the defaults) do.
     candidates: tuple[str, ...] = tuple(
         c for c in CANDIDATES if c not in (SIZE_FOLLOWING, SIZE_FOLLOWING_REPLAY)
     )

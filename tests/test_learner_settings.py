@@ -96,10 +96,12 @@ def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
 
 def test_the_defaults_are_marked_among_the_candidates():
     budget = _paper_budget()
-    assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == ["1/16 double p1-reward"]
-    # On the paper scenario (12 clusters) both size-following candidates are the defaults too.
+    decay = "1/16 double p1-reward decay"
+    assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == [decay]
+    # On the paper scenario (12 clusters) the candidate that leaves the replay and the step's
+    # decay to the defaults is the defaults too; the one that names a constant step is not.
     follow = ("size-following double p1-reward", "size-following replay double p1-reward")
-    assert all(is_defaults(c, budget, 3) for c in follow)
+    assert [is_defaults(c, budget, 3) for c in follow] == [False, True]
     # With 50 clusters (half duplex, 15 Mbps) the steps per frame, the replay and the step's
     # decay follow the cluster count; the candidates that name a replay of 100 000 frames and a
     # constant step keep them.

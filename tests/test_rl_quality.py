@@ -61,8 +61,9 @@ def test_learned_scheme_beats_round_robin_and_random_walk(scheme, small_instance
 def test_short_runs_with_the_defaults_beat_round_robin(small_instance, baseline_scores):
     # aoi-opt train --scheme pco-marl --scenario small --episodes 400 --train-seed S, nothing
     # else given: the defaults follow the budget (16 parallel episodes, 1 gradient step per
-    # frame, lr 1e-3). Over training seeds 0-11, 11 end below round robin (README, Quality);
-    # seeds 0-2 hold one of the misses, so the test asks for two of three.
+    # frame, lr 1e-3, the step falling to a tenth over the second half). Over training seeds
+    # 0-11, 10 end below round robin (README, Quality); seeds 0-2 hold one of the misses, so the
+    # test asks for two of three.
     scores = []
     for seed in range(3):
         trainer = Trainer(small_instance, TrainConfig(scheme="pco-marl", episodes=400, seed=seed))

@@ -14,10 +14,10 @@ import torch
 
 from rl.checkpoint import load_checkpoint, save_checkpoint
 from rl.config import (
+    DEFAULT_LR_DECAY_TO,
     DQNConfig,
     TrainConfig,
     budget_defaults,
-    default_lr_decay_to,
     default_replay_size,
     min_updates_per_frame,
     saved_dqn_config,
@@ -276,13 +276,14 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     assert again.dqn.learning_starts == 14 and again.config.envs == 1
 
 
-def test_the_step_size_decays_after_epsilon_above_25_clusters(inst, tmp_path):
-    # A constant step up to 25 clusters (every paper-scenario record keeps its key); above, it
-    # falls linearly from where epsilon's decay ends to a tenth at the last frame.
-    assert [default_lr_decay_to(c) for c in (1, 12, 25)] == [1.0] * 3
-    assert [default_lr_decay_to(c) for c in (26, 38, 50)] == [0.1] * 3
-    _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(), horizon=60, clusters=38)
-    assert dqn.lr_decay_to == 0.1
+def test_the_step_size_decays_after_epsilon_by_default(inst, tmp_path):
+    # At every cluster count the step falls linearly from where epsilon's decay ends to a tenth
+    # at the last frame, unless a run asks for another fraction (1: the paper's constant step).
+    for clusters in (1, 12, 25, 38, 50):
+        _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(), 60, clusters)
+        assert dqn.lr_decay_to == DEFAULT_LR_DECAY_TO == 0.1
+    _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(lr_decay_to=1.0), 60, 38)
+    assert dqn.lr_decay_to == 1.0
     out = tmp_path / "run"
     tr = Trainer(inst, _cfg("pco-marl", out_dir=str(out)), DQN.replace(lr_decay_to=0.1))
     total = tr.total_frames  # epsilon decays over the first half
