@@ -97,7 +97,11 @@ MAX_N_STEP = 64
 #: (1.613-1.660 against 1.640-1.733 at a constant step; four of six below the greedy
 #: planner) and at U = 3 on three of four (``results/decay-u10-probes/``,
 #: ``decay-u3-probes/``); D-MARL's P1 fell at U = 3 (3.81 against 4.21) and was level at
-#: U = 10 over three instances (mean -0.3%). In short runs (400 episodes of the small
+#: U = 10 over three instances (mean -0.3%). In the ``learner-settings`` study (instance seed
+#: 0, training seeds 0-2, 20 000 episodes, candidate "1/16 double p1-reward decay") it lowered
+#: Co-MARL's mean P1 at U = 10 from 1.737 to 1.651 and PCo-MARL's from 1.704 to 1.659, every
+#: seed within 4.4% of the best certified plan, left both level at U = 3 and moved D-MARL's
+#: by about 1%, within its seed spread. In short runs (400 episodes of the small
 #: scenario, training seeds 0-11) it leaves Co-MARL level (mean P1 1.804 against 1.803) and
 #: lowers PCo-MARL's mean (1.858 against 1.872). It was first the default above 25 clusters
 #: only; the cells of the figures made before it came to every cluster count name 1.
