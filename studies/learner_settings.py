@@ -112,8 +112,8 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # rule where it departs from 1/16; its cells write the filled-in value out, as all do.
     SIZE_FOLLOWING: {"double": True, "reward": "p1"},
 }
-# Every candidate above but the decay was run with a replay of 100 000 frames and a constant
-# step size, the defaults before the replay came to grow with the cluster count
+# Every candidate above runs with a replay of 100 000 frames and, but the decay, a constant
+# step size: the defaults before the replay came to grow with the cluster count
 # (rl.config.default_replay_size) and the step to decay (rl.config.DEFAULT_LR_DECAY_TO);
 # naming them keeps their meaning. The last candidate leaves the steps, the replay and the
 # step's decay to the defaults: the defaults at every cluster count.
