@@ -134,6 +134,12 @@ def run(args: argparse.Namespace) -> int:
         f"{args.name}: {len(s.records)} cells ({s.ran} run, {s.reused} reused,"
         f" {len(s.failed)} failed) in {outcome.wall_s:.1f} s; outputs in {outcome.out_dir}/"
     )
+    if s.missing:
+        print(
+            f"{args.name}: {s.missing} of the study's {len(s.records) + s.missing} cells have no"
+            " record yet and are left out of the report (run the study without --report-only"
+            " or --only to make them)"
+        )
     status = 0
     if s.failed:
         print(

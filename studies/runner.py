@@ -604,6 +604,9 @@ class RunSummary:
     failed : list of str
         Keys of the cells whose record is ``failed``.
     wall_s : float
+    missing : int
+        Cells with no record after this call (not selected by ``only``, or stopped before
+        they ran); a report over these records leaves them out.
     """
 
     records: list[dict]
@@ -611,6 +614,7 @@ class RunSummary:
     reused: int
     failed: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+    missing: int = 0
 
 
 _STATUSES = ("ok", "skipped", "failed")
@@ -859,7 +863,8 @@ def _run_cells(cells, runnable, out_dir, executor, progress, retry_failed, log) 
             bar.close()
     ordered = [records[c.key] for c in cells if c.key in records]
     failed = [r["key"] for r in ordered if r.get("status") == "failed"]
-    return RunSummary(ordered, n - reused, reused, failed, time.perf_counter() - t0)
+    missing = len(cells) - len(ordered)
+    return RunSummary(ordered, n - reused, reused, failed, time.perf_counter() - t0, missing)
 
 
 def _secs(x) -> str:

@@ -98,12 +98,12 @@ def test_only_runs_the_matching_cells_and_returns_every_finished_record(tmp_path
     cells = _cells(log, 5)
     first = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None,
                       only=["c/1", "c/[34]"])  # fmt: skip
-    assert first.ran == 3 and _executions(log) == [1, 3, 4]
+    assert first.ran == 3 and first.missing == 2 and _executions(log) == [1, 3, 4]
     assert [r["key"] for r in first.records] == ["c/1", "c/3", "c/4"]
     # Another selection runs its own cells and returns the earlier ones with them, in order.
     second = run_cells(cells, out, LocalExecutor(jobs=1), progress=False, log=lambda s: None,
                        only=["c/0"])  # fmt: skip
-    assert second.ran == 1 and second.reused == 3
+    assert second.ran == 1 and second.reused == 3 and second.missing == 1
     assert [r["key"] for r in second.records] == ["c/0", "c/1", "c/3", "c/4"]
     # A failed record outside the selection is reported, not rerun.
     failing = _cells(log, 5, fail=[2])
@@ -113,6 +113,7 @@ def test_only_runs_the_matching_cells_and_returns_every_finished_record(tmp_path
     fourth = run_cells(failing, tmp_path / "f", LocalExecutor(jobs=1), progress=False,
                        log=lambda s: None, only=["c/4"])  # fmt: skip
     assert fourth.ran == 1 and fourth.failed == ["c/2"] and len(fourth.records) == 5
+    assert fourth.missing == 0
     with pytest.raises(AoiOptError, match=r"--only: 'd/\*' matches no cell.*'c/0'"):
         run_cells(cells, out, LocalExecutor(jobs=1), progress=False, only=["d/*"])
     assert _executions(log) == [1, 3, 4, 0, 0, 1, 2, 3, 4]
@@ -265,6 +266,18 @@ def test_tiny_optimality_gap_end_to_end(tmp_path, capsys, study_cli):
     assert study_cli(argv) == 0
     printed = capsys.readouterr().out
     assert "QUICK RUN" in printed and "| Greedy | 2 |" in printed and "0 run" in printed
+    assert "no record yet" not in printed
+    # A cell without its record is named as left out, not passed over in silence.
+    greedy = next(r for r in outcome.summary.records if r["params"]["method"] == "greedy")
+    shelved = tmp_path / "shelved.json"
+    cells = sorted((out / "cells").glob("*.json"))
+    cell_file = next(f for f in cells if json.loads(f.read_text())["key"] == greedy["key"])
+    cell_file.rename(shelved)
+    assert study_cli(argv) == 0
+    n = len(outcome.summary.records)
+    assert f"1 of the study's {n} cells have no record yet" in capsys.readouterr().out
+    shelved.rename(cell_file)
+    assert study_cli(argv) == 0 and "no record yet" not in capsys.readouterr().out
     (out / "optimality-gap.pdf").unlink()
     assert any("optimality-gap.pdf" in p for p in check_outputs(out))
     # Nothing to report on: one line naming the option, status 2, no outputs written.
