@@ -101,7 +101,9 @@ MAX_N_STEP = 64
 #: 0, training seeds 0-2, 20 000 episodes, candidate "1/16 double p1-reward decay") it lowered
 #: Co-MARL's mean P1 at U = 10 from 1.737 to 1.651 and PCo-MARL's from 1.704 to 1.659, every
 #: seed within 4.4% of the best certified plan, left both level at U = 3 and moved D-MARL's
-#: by about 1%, within its seed spread. In short runs (400 episodes of the small
+#: by about 1%, within its seed spread; at 100 000 episodes (U = 10) Co-MARL ended at
+#: 1.613-1.644 and PCo-MARL at 1.625-1.629 against 1.655-1.678 at a constant step, five of six
+#: below the greedy planner's 1.631. In short runs (400 episodes of the small
 #: scenario, training seeds 0-11) it leaves Co-MARL level (mean P1 1.804 against 1.803) and
 #: lowers PCo-MARL's mean (1.858 against 1.872). It was first the default above 25 clusters
 #: only; the cells of the figures made before it came to every cluster count name 1.
