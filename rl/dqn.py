@@ -15,7 +15,8 @@ the legal actions only. TD targets take the same masked maximum at the next stat
 (Double DQN: the online network picks a', the target network values it). The loss is the mean
 over a batch of ``(Q(s, a) - y)^2`` (or Huber) per network, summed over the G networks so that
 each network gets exactly the gradient it would get alone; Adam is elementwise, so one Adam over
-the stack equals G independent Adams.
+the stack equals G independent Adams, stepped one seed's block at a time so that each element
+is rounded as in its seed's run alone (:meth:`DQNLearner._adam_step`).
 """
 
 from __future__ import annotations
@@ -315,36 +316,56 @@ class DQNLearner(QNetworks):
         return self._step
 
     def _adam_step(self) -> None:
-        """``optimizer.step()``; with fused Adam, its kernel called directly once the state
-        exists (the same call with the same arguments, without the optimizer's per-step
-        Python work, a tenth of a small network's step)."""
+        """``optimizer.step()``; with fused Adam, its kernel called directly, once per seed's
+        block of the stack (the same call with the same arguments as ``step()``, without the
+        optimizer's per-step Python work, a tenth of a small network's step).
+
+        Per seed, because the kernel's vector loop and its scalar tail round differently
+        (fused multiply-add or not): over the whole stack, the last elements of a seed's block
+        (an output layer of 60 actions is no multiple of the vector width) would fall in the
+        vector loop, alone in the tail, and a seed in a batch would drift from its run alone.
+        """
         opt = self.optimizer
         group = opt.param_groups[0]
         params = group["params"]
-        if not group.get("fused") or any(p not in opt.state for p in params):
+        if not group.get("fused"):
             opt.step()
             return
+        if any(p not in opt.state for p in params):
+            self._init_adam_state()
         state = [opt.state[p] for p in params]
         steps = [st["step"] for st in state]
         beta1, beta2 = group["betas"]
         torch._foreach_add_(steps, 1)
-        torch._fused_adam_(
-            params,
-            [p.grad for p in params],
-            [st["exp_avg"] for st in state],
-            [st["exp_avg_sq"] for st in state],
-            [],
-            steps,
-            amsgrad=False,
-            lr=group["lr"],
-            beta1=beta1,
-            beta2=beta2,
-            weight_decay=group["weight_decay"],
-            eps=group["eps"],
-            maximize=False,
-            grad_scale=None,
-            found_inf=None,
-        )
+        for s in range(self.seeds):
+            rows = self.seed_block(s) if self.seeds > 1 else slice(None)
+            torch._fused_adam_(
+                [p[rows] for p in params],
+                [p.grad[rows] for p in params],
+                [st["exp_avg"][rows] for st in state],
+                [st["exp_avg_sq"][rows] for st in state],
+                [],
+                steps,
+                amsgrad=False,
+                lr=group["lr"],
+                beta1=beta1,
+                beta2=beta2,
+                weight_decay=group["weight_decay"],
+                eps=group["eps"],
+                maximize=False,
+                grad_scale=None,
+                found_inf=None,
+            )
+
+    def _init_adam_state(self) -> None:
+        """Adam's state as ``torch.optim.Adam`` makes it for fused steps (step count a float32
+        scalar on the device, zero moments), so checkpoints hold the optimizer's own layout."""
+        for p in self.optimizer.param_groups[0]["params"]:
+            self.optimizer.state[p] = {
+                "step": torch.zeros((), dtype=torch.float32, device=p.device),
+                "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
+                "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
+            }
 
     @torch.no_grad()
     def _update_target(self) -> None:

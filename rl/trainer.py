@@ -21,7 +21,8 @@ stacked set of ``S x G`` networks (one matrix product per layer for all of them)
 with its own replay block, random streams, exploration schedule, metrics and checkpoints
 (see :mod:`rl.schemes` for the layout). A seed trained in a batch gives the same networks as
 the same seed trained alone, bit for bit (tested): every network sees only its own
-inputs, the loss is a sum over networks and Adam is elementwise.
+inputs, the loss is a sum over networks and Adam is elementwise, stepped one seed's block at a
+time (a fused kernel rounds a block's tail by where it ends: :meth:`rl.dqn.DQNLearner._adam_step`).
 
 Outputs in ``out_dir`` (when set; with S > 1 seeds, one such folder ``out_dir/seed-<s>`` per
 seed, each the folder of a single run that can also be resumed alone): ``config.json``

@@ -197,3 +197,32 @@ def test_a_replay_over_the_memory_limit_is_refused_up_front(inst, monkeypatch):
     monkeypatch.setenv("AOI_OPT_MEMORY_LIMIT", "1M")
     with pytest.raises(ResourceError, match="replay"):
         Trainer(inst, _cfg("pco-marl"), DQN.replace(replay_size=100_000))
+
+
+def test_adam_gives_a_seed_in_a_stack_the_step_it_gets_alone():
+    """The fused Adam kernel rounds its vector loop and its scalar tail differently, so one
+    call over the stack would give the last elements of a seed's block (here the 60-action
+    output bias: 60 is no multiple of the vector width) other bits than that seed alone."""
+    from rl.dqn import DQNLearner
+
+    def learner(seeds: int) -> DQNLearner:
+        gens = [torch.Generator().manual_seed(s) for s in range(seeds)]
+        return DQNLearner(3 * seeds, 7, 12, 1, DQN.replace(lr=1e-3), gens)
+
+    alone, stack = learner(1), learner(3)
+    rng = torch.Generator().manual_seed(0)
+    rows = stack.seed_block(0)
+    for _ in range(30):
+        for p, q in zip(stack._params, alone._params, strict=True):
+            p.grad = torch.randn(p.shape, generator=rng) * 10.0 ** torch.randint(
+                -6, 0, p.shape, generator=rng
+            )
+            q.grad = p.grad[rows].clone()
+        stack._adam_step()
+        alone._adam_step()
+    for p, q in zip(stack._params, alone._params, strict=True):
+        assert torch.equal(p[rows], q)
+        for moment in ("exp_avg", "exp_avg_sq"):
+            assert torch.equal(
+                stack.optimizer.state[p][moment][rows], alone.optimizer.state[q][moment]
+            )
