@@ -22,7 +22,7 @@ is rounded as in its seed's run alone (:meth:`DQNLearner._adam_step`).
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -149,6 +149,11 @@ def select_actions(
     return torch.where(explore, random, greedy)
 
 
+def _rows(tensors: Sequence[torch.Tensor], rows: slice | None) -> list[torch.Tensor]:
+    """Views of ``rows`` of each stacked tensor (the tensors themselves for None)."""
+    return list(tensors) if rows is None else [t[rows] for t in tensors]
+
+
 def _adam_options(device: torch.device) -> dict:
     """Fused Adam where this torch has it on the device (same arithmetic, one kernel per step)."""
     try:
@@ -269,6 +274,7 @@ class DQNLearner(QNetworks):
         self._params = tuple(self.online.parameters())
         self._target_params = tuple(self.target.parameters())
         self.optimizer = torch.optim.Adam(self._params, lr=cfg.lr, **_adam_options(self.device))
+        self._adam_blocks: list[tuple] | None = None  # see _seed_adam_blocks
         self.updates = 0
 
     def seed_block(self, s: int) -> slice:
@@ -333,17 +339,16 @@ class DQNLearner(QNetworks):
             return
         if any(p not in opt.state for p in params):
             self._init_adam_state()
-        state = [opt.state[p] for p in params]
-        steps = [st["step"] for st in state]
+        steps = [opt.state[p]["step"] for p in params]
         beta1, beta2 = group["betas"]
         torch._foreach_add_(steps, 1)
-        for s in range(self.seeds):
-            rows = self.seed_block(s) if self.seeds > 1 else slice(None)
+        grads = [p.grad for p in params]
+        for rows, weights, exp_avg, exp_avg_sq in self._seed_adam_blocks():
             torch._fused_adam_(
-                [p[rows] for p in params],
-                [p.grad[rows] for p in params],
-                [st["exp_avg"][rows] for st in state],
-                [st["exp_avg_sq"][rows] for st in state],
+                weights,
+                _rows(grads, rows),
+                exp_avg,
+                exp_avg_sq,
                 [],
                 steps,
                 amsgrad=False,
@@ -357,6 +362,24 @@ class DQNLearner(QNetworks):
                 found_inf=None,
             )
 
+    def _seed_adam_blocks(self) -> list[tuple]:
+        """Per seed: its rows of the stack (None for a single seed: the whole tensors) and its
+        views of the parameters and of Adam's two moments. Made once and kept, since slicing
+        costs microseconds a view on the hot path (96 views a step at 3 seeds, more than the
+        kernel); remade after anything replaces the moment tensors (:meth:`_init_adam_state`,
+        :meth:`load_state_dict`)."""
+        if self._adam_blocks is None:
+            params = self.optimizer.param_groups[0]["params"]
+            state = [self.optimizer.state[p] for p in params]
+            exp_avg = [st["exp_avg"] for st in state]
+            exp_avg_sq = [st["exp_avg_sq"] for st in state]
+            blocks = [None] if self.seeds == 1 else [self.seed_block(s) for s in range(self.seeds)]
+            self._adam_blocks = [
+                (rows, _rows(params, rows), _rows(exp_avg, rows), _rows(exp_avg_sq, rows))
+                for rows in blocks
+            ]
+        return self._adam_blocks
+
     def _init_adam_state(self) -> None:
         """Adam's state as ``torch.optim.Adam`` makes it for fused steps (step count a float32
         scalar on the device, zero moments), so checkpoints hold the optimizer's own layout."""
@@ -366,6 +389,7 @@ class DQNLearner(QNetworks):
                 "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
                 "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
             }
+        self._adam_blocks = None
 
     @torch.no_grad()
     def _update_target(self) -> None:
@@ -405,6 +429,7 @@ class DQNLearner(QNetworks):
     def load_state_dict(self, state: dict, seed: int | None = None) -> None:
         """Restore :meth:`state_dict`; ``seed`` loads a single learner's state into that block
         (every block must then be loaded, all at the same update count)."""
+        self._adam_blocks = None  # the moments may be new tensors
         if seed is None:
             self.online.load_state_dict(state["online"])
             self.target.load_state_dict(state["target"])

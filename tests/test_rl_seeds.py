@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import shutil
 
 import numpy as np
@@ -212,14 +213,29 @@ def test_adam_gives_a_seed_in_a_stack_the_step_it_gets_alone():
     alone, stack = learner(1), learner(3)
     rng = torch.Generator().manual_seed(0)
     rows = stack.seed_block(0)
-    for _ in range(30):
-        for p, q in zip(stack._params, alone._params, strict=True):
-            p.grad = torch.randn(p.shape, generator=rng) * 10.0 ** torch.randint(
-                -6, 0, p.shape, generator=rng
-            )
-            q.grad = p.grad[rows].clone()
-        stack._adam_step()
-        alone._adam_step()
+
+    def steps(n: int) -> None:
+        for _ in range(n):
+            for p, q in zip(stack._params, alone._params, strict=True):
+                p.grad = torch.randn(p.shape, generator=rng) * 10.0 ** torch.randint(
+                    -6, 0, p.shape, generator=rng
+                )
+                q.grad = p.grad[rows].clone()
+            stack._adam_step()
+            alone._adam_step()
+
+    steps(20)
+    # Loading a state replaces Adam's moment tensors: the steps after it must use the new ones.
+    learners = (stack, alone)
+    saved = [copy.deepcopy(x.state_dict()) for x in learners]
+    moments = [[st["exp_avg"].clone() for st in v["optimizer"]["state"].values()] for v in saved]
+    steps(3)
+    for x, state in zip(learners, saved, strict=True):
+        x.load_state_dict(state)
+    steps(10)
+    for x, loaded in zip(learners, moments, strict=True):  # the loaded moments moved on
+        for p, before in zip(x._params, loaded, strict=True):
+            assert not torch.equal(x.optimizer.state[p]["exp_avg"], before)
     for p, q in zip(stack._params, alone._params, strict=True):
         assert torch.equal(p[rows], q)
         for moment in ("exp_avg", "exp_avg_sq"):
