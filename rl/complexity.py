@@ -31,7 +31,7 @@ from aoi_opt.policy import Policy
 from aoi_opt.rollout import rollout
 from aoi_opt.simulator import SwarmSimulator
 
-from .config import PAPER_LR, DQNConfig
+from .config import DQNConfig, untrained_config
 from .dqn import DQNLearner
 from .errors import RLConfigError
 from .policy import LearnedPolicy
@@ -121,10 +121,8 @@ def scheme_complexity(
     The counts do not depend on the weights, so an untrained ``learner`` (the default: fresh
     networks of ``dqn``) gives the same multiply-adds and, up to noise, the same time.
     """
-    # Untrained networks (the counts do not depend on the weights): the rate is never used.
-    dqn = dqn or (learner.cfg if learner is not None else DQNConfig())
-    if dqn.lr is None:
-        dqn = dqn.replace(lr=PAPER_LR)
+    # Untrained networks: the counts do not depend on the weights.
+    dqn = untrained_config(dqn or (learner.cfg if learner is not None else None))
     scheme = make_scheme(name, instance, max_joint_actions, hidden_last=dqn.hidden[-1])
     if learner is None:
         learner = DQNLearner(

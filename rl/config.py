@@ -67,8 +67,10 @@ __all__ = [
     "budget_defaults",
     "min_updates_per_frame",
     "default_replay_size",
+    "default_target_period",
     "DEFAULT_LR_DECAY_TO",
     "saved_dqn_config",
+    "untrained_config",
 ]
 
 # Upper bounds, so that a setting can never ask for more memory than a machine holds (each
@@ -177,7 +179,12 @@ class DQNConfig(_Config):
         "epsilon's decay (1: constant, the paper's)",
     )
     target_update: str = _f("hard", "target network update: 'hard' (copy) or 'soft' (Polyak)")
-    target_period: int = _f(250, "gradient steps between hard target updates")
+    target_period: int | None = _f(
+        None,
+        "gradient steps between hard target updates (none: from the scheme and the budget, "
+        "rl.config.default_target_period)",
+        int,
+    )
     tau: float = _f(0.005, "Polyak rate of soft target updates, per gradient step")
     reward_scale: float = _f(0.1, "factor applied to rewards before learning (> 0)")
     reward_centering: bool = _f(
@@ -216,7 +223,8 @@ class DQNConfig(_Config):
         _int_at_least(self, "batch_size", 1, MAX_REPLAY)
         if self.learning_starts is not None:
             _int_at_least(self, "learning_starts", 1)
-        _int_at_least(self, "target_period", 1)
+        if self.target_period is not None:
+            _int_at_least(self, "target_period", 1)
         _int_at_least(self, "n_step", 1, MAX_N_STEP)
         _unit_interval(self, "eps_start", "eps_end", "eps_decay", "tau")
         _unit_interval(self, "lr_decay_to")
@@ -364,6 +372,33 @@ def default_replay_size(clusters: int) -> int:
     return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
 
 
+#: Gradient steps between hard target updates: of every learner but C-RL's in a long run, and
+#: of C-RL's one learner over the joint action in a long run (see default_target_period).
+TARGET_PERIOD = 250
+CRL_TARGET_PERIOD = 1000
+
+
+def default_target_period(scheme: str, frames: int) -> int:
+    """Gradient steps between hard target updates for ``scheme`` in a run of ``frames``
+    training frames (of one episode each).
+
+    250 for the per-UAV learners, and for C-RL in a short run (under
+    :data:`SHORT_RUN_FRAMES`); 1 000 for C-RL in a long one. Why: C-RL's one learner picks the
+    joint action of all UAVs ((5 C)^U outputs: 3 600 at U = 2 on the paper scenario), and at
+    250 its Q values drift up without bound: at U = 2, 20 000 episodes, its mean Q rose from 0
+    to 29 while its greedy policy ended level with the random walk (P1 6.44-7.13 on three
+    instances, the random walk 6.65-6.68), and at the paper's 100 000 episodes the mean Q
+    reached 1.8e4 and 1.1e5 and the final P1 12.2 and 11.1. Updated every 1 000 steps the
+    target held the mean Q near 2 and the same run (instance 0) ended at P1 3.99 (greedy
+    planner 3.72); a Huber loss or half the step size did not stop the drift
+    (``results/crl-u2-probes/``). The per-UAV learners (60 outputs each there) keep 250: with
+    many clusters 1 000 did not stop their collapse (:func:`default_replay_size`).
+    """
+    if scheme == "c-rl" and frames >= SHORT_RUN_FRAMES:
+        return CRL_TARGET_PERIOD
+    return TARGET_PERIOD
+
+
 #: DQN settings added after runs were saved, with the value the runs saved before them trained
 #: with (a checkpoint or record without the field was trained so): the paper's reward, a
 #: constant step.
@@ -374,6 +409,15 @@ def saved_dqn_config(data: dict[str, Any]) -> DQNConfig:
     """The :class:`DQNConfig` a saved run (a checkpoint's or ``config.json``'s ``dqn_config``)
     trained with: the settings added since it was saved take :data:`ADDED_SINCE_SAVED`."""
     return DQNConfig.from_dict({**ADDED_SINCE_SAVED, **data})
+
+
+def untrained_config(dqn: DQNConfig | None = None) -> DQNConfig:
+    """``dqn`` (default: the defaults) for untrained networks that only act (conformance
+    tests, Table II's counts): the settings that follow the budget and matter to training
+    only, the step size and the target period, filled in with the paper's values."""
+    dqn = dqn or DQNConfig()
+    changes = {"lr": PAPER_LR, "target_period": TARGET_PERIOD}
+    return dqn.replace(**{k: v for k, v in changes.items() if getattr(dqn, k) is None})
 
 
 def budget_defaults(
@@ -397,7 +441,9 @@ def budget_defaults(
       clusters, 100 000 * (C / 25)^2 above;
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
       400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
-      robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12).
+      robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12);
+    * ``target_period`` = :func:`default_target_period` (``config.scheme``, F): 1 000 for
+      C-RL from 160 000 frames on, 250 otherwise.
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -416,4 +462,6 @@ def budget_defaults(
         changes["learning_starts"] = max(1, min(MAX_LEARNING_STARTS, frames // 10))
     if dqn.lr is None:
         changes["lr"] = PAPER_LR if frames >= SHORT_RUN_FRAMES else SHORT_RUN_LR
+    if dqn.target_period is None:
+        changes["target_period"] = default_target_period(config.scheme, frames)
     return config, (dqn.replace(**changes) if changes else dqn)

@@ -248,10 +248,11 @@ class DQNLearner(QNetworks):
         device: str | torch.device = "cpu",
         compile: bool = False,
     ):
-        if cfg.lr is None:
-            raise RLConfigError(
-                "lr", "left to the budget: fill it in first (rl.config.budget_defaults)"
-            )
+        for name in ("lr", "target_period"):
+            if getattr(cfg, name) is None:
+                raise RLConfigError(
+                    name, "left to the budget: fill it in first (rl.config.budget_defaults)"
+                )
         self.cfg = cfg
         self.compile = bool(compile)
         self._step: TDStep | None = None

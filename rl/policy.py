@@ -121,7 +121,7 @@ def make_learned_policy(
     """
     import torch
 
-    from .config import PAPER_LR, DQNConfig
+    from .config import untrained_config
     from .schemes import make_scheme
 
     if checkpoint is None:
@@ -131,7 +131,7 @@ def make_learned_policy(
             s.in_dim,
             s.n_clusters,
             s.controlled,
-            DQNConfig(lr=PAPER_LR),  # untrained networks: the rate is never used
+            untrained_config(),
             torch.Generator().manual_seed(seed),
         )
         return LearnedPolicy(learner, make_scheme(scheme, instance))

@@ -101,15 +101,17 @@ QUICK_DQN: dict[str, Any] = {
 
 
 def learner_cell_params(
-    train: dict[str, Any], changes: dict[str, Any] | None, instance: dict[str, Any]
+    train: dict[str, Any], changes: dict[str, Any] | None, instance: dict[str, Any], method: str
 ) -> dict[str, Any]:
-    """Cell parameters ``train`` and ``dqn`` of a learner, every setting written out.
+    """Cell parameters ``train`` and ``dqn`` of the learner ``method`` (a scheme), every
+    setting written out.
 
     ``dqn`` holds every :class:`rl.config.DQNConfig` field (the defaults with ``changes``
     applied) and ``train`` the given :class:`rl.config.TrainConfig` fields, with the settings
-    that follow the budget (``envs``, ``updates_per_frame``, ``learning_starts``) filled in as
-    the trainer fills them in (:func:`rl.config.budget_defaults`, for the horizon and the
-    cluster count of ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key
+    that follow the budget (``envs``, ``updates_per_frame``, ``learning_starts``,
+    ``target_period``...) filled in as the trainer fills them in
+    (:func:`rl.config.budget_defaults`, for the scheme and for the horizon and the cluster
+    count of ``instance``, an :func:`studies.tasks.instance_spec`). So a cell's key
     says what it trains with: when a default or a budget rule changes, the cells it changes get
     new keys and run again instead of passing an old record off as new.
     """
@@ -119,7 +121,7 @@ def learner_cell_params(
 
     scenario = spec_scenario(instance)
     config, dqn = budget_defaults(
-        TrainConfig(**train),
+        TrainConfig(**train, scheme=method),
         DQNConfig.from_dict(dict(changes or {})),
         scenario.horizon,
         scenario.n_clusters,
@@ -204,15 +206,16 @@ class LearnerBudget(Budget):
     dqn: dict = field(default_factory=dict)
     eval_every: int = 0
 
-    def learner_params(self, instance: dict[str, Any]) -> dict[str, Any]:
-        """Cell parameters of a learner under this budget on ``instance`` (an instance spec):
-        its training run and DQN settings, written out (:func:`learner_cell_params`)."""
+    def learner_params(self, instance: dict[str, Any], method: str) -> dict[str, Any]:
+        """Cell parameters of the learner ``method`` under this budget on ``instance`` (an
+        instance spec): its training run and DQN settings, written out
+        (:func:`learner_cell_params`)."""
         train: dict[str, Any] = {"episodes": self.episodes, "envs": self.envs}
         if self.eval_every:  # only then in the key: budgets without evaluations keep theirs
             # One episode per evaluation, as the final score: the greedy policy is
             # deterministic on these instances.
             train.update(eval_every=self.eval_every, eval_episodes=1)
-        return learner_cell_params(train, self.dqn, instance)
+        return learner_cell_params(train, self.dqn, instance, method)
 
     def validate(self) -> None:
         """:meth:`Budget.validate`, then ``episodes``, ``envs`` and ``dqn`` against

@@ -237,6 +237,7 @@ class LearnerSettings(Study):
                                     },
                                     CANDIDATES[cand],
                                     inst,
+                                    method,
                                 ),
                                 episodes=b.eval_episodes,
                                 tags={"candidate": cand, "uavs": u},
@@ -311,7 +312,7 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
     return [
         METHODS[method].label,
         str(u),
-        cand + (" (the defaults)" if is_defaults(cand, b, u) else ""),
+        cand + (" (the defaults)" if is_defaults(cand, b, u, method) else ""),
         _pm(final),
         _pm(aoi),
         fmt(best["mean"]),
@@ -321,13 +322,13 @@ def _row(method: str, u: int, cand: str, res: list[dict], b: SettingsBudget) -> 
     ]
 
 
-def is_defaults(cand: str, b: SettingsBudget, u: int) -> bool:
-    """Whether candidate ``cand`` trains with the defaults under budget ``b`` at ``u`` UAVs
-    (every setting equal once the budget-following ones are filled in)."""
+def is_defaults(cand: str, b: SettingsBudget, u: int, method: str) -> bool:
+    """Whether candidate ``cand`` trains ``method`` with the defaults under budget ``b`` at
+    ``u`` UAVs (every setting equal once the budget-following ones are filled in)."""
     train = {"episodes": b.episodes, "envs": b.envs}
     inst = b.instance(u)
-    return learner_cell_params(train, CANDIDATES[cand], inst) == learner_cell_params(
-        train, {}, inst
+    return learner_cell_params(train, CANDIDATES[cand], inst, method) == learner_cell_params(
+        train, {}, inst, method
     )
 
 

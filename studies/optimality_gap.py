@@ -148,7 +148,7 @@ class OptimalityGap(Study):
                                     "episodes": budget.eval_episodes,
                                 }
                                 if m.kind == "learner":
-                                    params.update(budget.learner_params(params["instance"]))
+                                    params.update(budget.learner_params(params["instance"], name))
                                     params["episodes"] = 1  # the greedy policy is deterministic
                                 out.append(
                                     Cell.make(self.name, f"{name}/{where}/s{s}", m.task, **params)

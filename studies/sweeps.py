@@ -193,7 +193,7 @@ class _Sweep(Study):
                         "seed": s,
                     }
                     if m.kind == "learner":
-                        params.update(budget.learner_params(params["instance"]))
+                        params.update(budget.learner_params(params["instance"], name))
                         params["episodes"] = 1  # the greedy policy is deterministic
                     elif m.kind == "policy":
                         params["episodes"] = budget.eval_episodes if m.seeded else 1

@@ -86,7 +86,7 @@ class Trajectories(Study):
                     out.append(
                         Cell.make(
                             self.name, f"{name}/s{s}", "learner", seed=s, episodes=1,
-                            **b.learner_params(spec), **common,
+                            **b.learner_params(spec, name), **common,
                         )
                     )  # fmt: skip
             else:

@@ -97,17 +97,17 @@ def test_scenario_overrides_reach_the_cells_and_leave_the_presets_cells_alone():
 def test_the_defaults_are_marked_among_the_candidates():
     budget = _paper_budget()
     decay = "1/16 double p1-reward decay"
-    assert [c for c in budget.candidates if is_defaults(c, budget, 3)] == [decay]
+    assert [c for c in budget.candidates if is_defaults(c, budget, 3, "pco-marl")] == [decay]
     # On the paper scenario (12 clusters) the candidate that leaves the replay and the step's
     # decay to the defaults is the defaults too; the one that names a constant step is not.
     follow = ("size-following double p1-reward", "size-following replay double p1-reward")
-    assert [is_defaults(c, budget, 3) for c in follow] == [False, True]
+    assert [is_defaults(c, budget, 3, "pco-marl") for c in follow] == [False, True]
     # With 50 clusters (half duplex, 15 Mbps) the steps per frame, the replay and the step's
     # decay follow the cluster count; the candidates that name a replay of 100 000 frames and a
     # constant step keep them.
     names = ("1/16 double p1-reward", "1/4 double p1-reward", *follow)
     many = _paper_budget(candidates=names, scenario={"rate": 15e6, "duplex": "half"})
-    assert [c for c in names if is_defaults(c, many, 3)] == [follow[1]]
+    assert [c for c in names if is_defaults(c, many, 3, "pco-marl")] == [follow[1]]
     cells = {
         c.key.split("/")[0]: c.params["dqn"] for c in get_study("learner-settings").cells(many)
     }

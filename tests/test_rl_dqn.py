@@ -109,7 +109,7 @@ def _batch(g, n, in_dim, k, c, seed):
 @pytest.mark.parametrize("loss", ["mse", "huber"])
 def test_update_minimises_the_td_loss_of_the_formula(double, loss):
     g, n, in_dim, c = 2, 16, 5, 2
-    cfg = DQNConfig(hidden=(8, 8), gamma=0.9, double=double, loss=loss, lr=1e-3)
+    cfg = DQNConfig(hidden=(8, 8), gamma=0.9, double=double, loss=loss, lr=1e-3, target_period=250)
     learner = DQNLearner(g, in_dim, c, 1, cfg, torch.Generator().manual_seed(0))
     gen = torch.Generator().manual_seed(1)
     with torch.no_grad():  # make target and online differ so that Double DQN matters
@@ -162,7 +162,7 @@ def test_hard_and_soft_target_updates():
         3,
         2,
         1,
-        DQNConfig(hidden=(4,), target_update="soft", tau=0.5, lr=1e-4),
+        DQNConfig(hidden=(4,), target_update="soft", tau=0.5, lr=1e-4, target_period=1),
         torch.Generator().manual_seed(0),
     )
     before = soft.target.weight0.detach().clone()
@@ -173,7 +173,7 @@ def test_hard_and_soft_target_updates():
 
 
 def test_direct_fused_adam_step_equals_the_optimizer_step():
-    cfg = DQNConfig(hidden=(8, 8), lr=1e-2)
+    cfg = DQNConfig(hidden=(8, 8), lr=1e-2, target_period=250)
     batch = _batch(2, 16, 5, 1, 2, seed=4)
     fast = DQNLearner(2, 5, 2, 1, cfg, torch.Generator().manual_seed(0))
     plain = DQNLearner(2, 5, 2, 1, cfg, torch.Generator().manual_seed(0))

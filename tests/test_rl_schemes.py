@@ -26,7 +26,7 @@ def _learner(scheme, seed=0):
         scheme.in_dim,
         scheme.n_clusters,
         scheme.controlled,
-        DQNConfig(hidden=(16,), lr=1e-4),
+        DQNConfig(hidden=(16,), lr=1e-4, target_period=250),
         torch.Generator().manual_seed(seed),
     )
 

@@ -247,6 +247,11 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
         2_000,
     )
     assert paper[1].lr == 1e-4  # the paper's rate from 160 000 frames on
+    assert paper[1].target_period == 250
+    # C-RL's one learner over the joint action: a slower target in a long run only.
+    crl = budget_defaults(TrainConfig(scheme="c-rl", episodes=100_000), DQNConfig(), 60, 12)
+    crl_short = budget_defaults(TrainConfig(scheme="c-rl", episodes=400), DQNConfig(), 12, 12)
+    assert (crl[1].target_period, crl_short[1].target_period) == (1_000, 250)
     short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=12)
     assert (short[0].envs, short[1].updates_per_frame, short[1].learning_starts) == (16, 1.0, 480)
     assert short[1].lr == 1e-3
@@ -258,7 +263,12 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10, clusters=12)
     assert (edge[1].lr, edge[1].updates_per_frame, below[1].lr) == (1e-4, 1 / 16, 1e-3)
     given = DQNConfig(
-        updates_per_frame=0.5, learning_starts=7, lr=3e-4, replay_size=900, lr_decay_to=0.5
+        updates_per_frame=0.5,
+        learning_starts=7,
+        lr=3e-4,
+        replay_size=900,
+        lr_decay_to=0.5,
+        target_period=9,
     )
     assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12) == (
         TrainConfig(episodes=400, envs=3),
