@@ -386,7 +386,7 @@ def default_target_period(scheme: str, frames: int) -> int:
     :data:`SHORT_RUN_FRAMES`); 1 000 for C-RL in a long one. Why: C-RL's one learner picks the
     joint action of all UAVs ((5 C)^U outputs: 3 600 at U = 2 on the paper scenario), and at
     250 its Q values drift up without bound: at U = 2, 20 000 episodes, its mean Q rose from 0
-    to 29 while its greedy policy ended level with the random walk (P1 6.44-7.13 on three
+    to 30 while its greedy policy ended level with the random walk (P1 6.44-7.13 on three
     instances, the random walk 6.65-6.68), and at the paper's 100 000 episodes the mean Q
     reached 1.8e4 and 1.1e5 and the final P1 12.2 and 11.1. Updated every 1 000 steps the
     target held the mean Q near 2 and the same run (instance 0) ended at P1 3.99 (greedy
