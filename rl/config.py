@@ -372,29 +372,31 @@ def default_replay_size(clusters: int) -> int:
     return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
 
 
-#: Gradient steps between hard target updates: of every learner but C-RL's in a long run, and
-#: of C-RL's one learner over the joint action in a long run (see default_target_period).
+#: Gradient steps between hard target updates: of the per-UAV learners, and of C-RL's one
+#: learner over the joint action in a long run (see default_target_period).
 TARGET_PERIOD = 250
 CRL_TARGET_PERIOD = 1000
 
 
-def default_target_period(scheme: str, frames: int) -> int:
-    """Gradient steps between hard target updates for ``scheme`` in a run of ``frames``
-    training frames (of one episode each).
+def default_target_period(scheme: str, uavs: int, frames: int) -> int:
+    """Gradient steps between hard target updates for ``scheme`` with ``uavs`` UAVs in a run of
+    ``frames`` training frames (of one episode each).
 
-    250 for the per-UAV learners, and for C-RL in a short run (under
-    :data:`SHORT_RUN_FRAMES`); 1 000 for C-RL in a long one. Why: C-RL's one learner picks the
-    joint action of all UAVs ((5 C)^U outputs: 3 600 at U = 2 on the paper scenario), and at
+    1 000 for C-RL over a joint action (U >= 2) in a long run (from :data:`SHORT_RUN_FRAMES`
+    on); 250 otherwise: the per-UAV learners, C-RL at U = 1 (one UAV's 5 C actions, as each
+    per-UAV learner has) and short runs. Why: C-RL's one learner picks the joint action of all
+    UAVs ((5 C)^U outputs: 3 600 at U = 2 on the paper scenario), and at
     250 its Q values drift up without bound: at U = 2, 20 000 episodes, its mean Q rose from 0
     to 30 while its greedy policy ended level with the random walk (P1 6.44-7.13 on three
     instances, the random walk 6.65-6.68), and at the paper's 100 000 episodes the mean Q
     reached 1.8e4 and 1.1e5 and the final P1 12.2 and 11.1. Updated every 1 000 steps the
     target held the mean Q near 2 and the same run (instance 0) ended at P1 3.99 (greedy
     planner 3.72); a Huber loss or half the step size did not stop the drift
-    (``results/crl-u2-probes/``). The per-UAV learners (60 outputs each there) keep 250: with
+    (``results/crl-u2-probes/``). At U = 1 (60 outputs) 1 000 ended 0.1-0.5% above 250 on P1
+    on each of the three ``fig-uavs-20k`` instances, and the per-UAV learners keep 250: with
     many clusters 1 000 did not stop their collapse (:func:`default_replay_size`).
     """
-    if scheme == "c-rl" and frames >= SHORT_RUN_FRAMES:
+    if scheme == "c-rl" and int(uavs) >= 2 and frames >= SHORT_RUN_FRAMES:
         return CRL_TARGET_PERIOD
     return TARGET_PERIOD
 
@@ -421,13 +423,13 @@ def untrained_config(dqn: DQNConfig | None = None) -> DQNConfig:
 
 
 def budget_defaults(
-    config: TrainConfig, dqn: DQNConfig, horizon: int, clusters: int
+    config: TrainConfig, dqn: DQNConfig, horizon: int, clusters: int, uavs: int
 ) -> tuple[TrainConfig, DQNConfig]:
     """``config`` and ``dqn`` with every setting left at None filled in from the budget.
 
     With ``F = episodes * horizon`` training frames (of one episode each) on a scenario of
-    ``clusters`` clusters, and ``m`` = :func:`min_updates_per_frame` (``clusters``), 1/16 up to
-    25 clusters:
+    ``clusters`` clusters and ``uavs`` UAVs, and ``m`` = :func:`min_updates_per_frame`
+    (``clusters``), 1/16 up to 25 clusters:
 
     * ``envs`` B = min(64, episodes // 25), at least 1: a short run plays at least 25 batches
       of episodes, so that the policy that collects the data improves between them;
@@ -442,8 +444,8 @@ def budget_defaults(
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
       400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
       robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12);
-    * ``target_period`` = :func:`default_target_period` (``config.scheme``, F): 1 000 for
-      C-RL from 160 000 frames on, 250 otherwise.
+    * ``target_period`` = :func:`default_target_period` (``config.scheme``, ``uavs``, F):
+      1 000 for C-RL at U >= 2 from 160 000 frames on, 250 otherwise.
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -463,5 +465,5 @@ def budget_defaults(
     if dqn.lr is None:
         changes["lr"] = PAPER_LR if frames >= SHORT_RUN_FRAMES else SHORT_RUN_LR
     if dqn.target_period is None:
-        changes["target_period"] = default_target_period(config.scheme, frames)
+        changes["target_period"] = default_target_period(config.scheme, uavs, frames)
     return config, (dqn.replace(**changes) if changes else dqn)

@@ -192,6 +192,7 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
             dqn if dqn is not None else DQNConfig(),
             instance.scenario.horizon,
             instance.scenario.n_clusters,
+            instance.scenario.uavs,
         )
         several = len(seeds) > 1
         self.runs = [_SeedRun(self._seed_config(config, x, several), config.envs) for x in seeds]

@@ -125,6 +125,7 @@ def learner_cell_params(
         DQNConfig.from_dict(dict(changes or {})),
         scenario.horizon,
         scenario.n_clusters,
+        scenario.uavs,
     )
     return {"train": {**train, "envs": config.envs}, "dqn": dqn.to_dict()}
 

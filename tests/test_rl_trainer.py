@@ -218,9 +218,13 @@ def test_steps_per_frame_grow_with_the_cluster_count_above_25():
     with pytest.raises(RLConfigError, match="clusters"):
         min_updates_per_frame(0)
     # At the paper's budget the floor is what a long run takes; a short run takes more anyway.
-    many = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=50)
+    many = budget_defaults(
+        TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=50, uavs=10
+    )
     assert many[1].updates_per_frame == 1 / 4
-    short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=50)
+    short = budget_defaults(
+        TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=50, uavs=10
+    )
     assert short[1].updates_per_frame == 1.0
 
 
@@ -231,16 +235,20 @@ def test_the_replay_grows_with_the_steps_above_25_clusters():
     assert [default_replay_size(c) for c in (30, 38, 50)] == [144_000, 231_040, 400_000]
     assert default_replay_size(10**6) == 1_600_000  # steps capped at 1 per frame
     for episodes in (400, 100_000):
-        _, dqn = budget_defaults(TrainConfig(episodes=episodes), DQNConfig(), 60, clusters=50)
+        _, dqn = budget_defaults(
+            TrainConfig(episodes=episodes), DQNConfig(), 60, clusters=50, uavs=10
+        )
         assert dqn.replay_size == 400_000
-    given = budget_defaults(TrainConfig(), DQNConfig(replay_size=500), 60, clusters=50)[1]
+    given = budget_defaults(TrainConfig(), DQNConfig(replay_size=500), 60, clusters=50, uavs=10)[1]
     assert given.replay_size == 500
     with pytest.raises(RLConfigError, match="replay_size"):
         DQNConfig(replay_size=0)
 
 
 def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
-    paper = budget_defaults(TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=12)
+    paper = budget_defaults(
+        TrainConfig(episodes=100_000), DQNConfig(), horizon=60, clusters=12, uavs=10
+    )
     assert (paper[0].envs, paper[1].updates_per_frame, paper[1].learning_starts) == (
         64,
         1 / 16,
@@ -249,18 +257,26 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
     assert paper[1].lr == 1e-4  # the paper's rate from 160 000 frames on
     assert paper[1].target_period == 250
     # C-RL's one learner over the joint action: a slower target in a long run only.
-    crl = budget_defaults(TrainConfig(scheme="c-rl", episodes=100_000), DQNConfig(), 60, 12)
-    crl_short = budget_defaults(TrainConfig(scheme="c-rl", episodes=400), DQNConfig(), 12, 12)
-    assert (crl[1].target_period, crl_short[1].target_period) == (1_000, 250)
-    short = budget_defaults(TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=12)
+    crl = [
+        budget_defaults(TrainConfig(scheme="c-rl", episodes=n), DQNConfig(), 60, 12, u)[1]
+        for n, u in ((100_000, 2), (400, 2), (100_000, 1))
+    ]
+    assert [d.target_period for d in crl] == [1_000, 250, 250]  # joint actions, long runs only
+    short = budget_defaults(
+        TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=12, uavs=10
+    )
     assert (short[0].envs, short[1].updates_per_frame, short[1].learning_starts) == (16, 1.0, 480)
     assert short[1].lr == 1e-3
-    middle = budget_defaults(TrainConfig(episodes=2_000), DQNConfig(), horizon=12, clusters=12)
+    middle = budget_defaults(
+        TrainConfig(episodes=2_000), DQNConfig(), horizon=12, clusters=12, uavs=10
+    )
     assert middle[1].updates_per_frame == pytest.approx(10_000 / 24_000)
     edge = budget_defaults(
-        TrainConfig(episodes=16_000), DQNConfig(), horizon=10, clusters=12
+        TrainConfig(episodes=16_000), DQNConfig(), horizon=10, clusters=12, uavs=10
     )  # 160 000
-    below = budget_defaults(TrainConfig(episodes=15_999), DQNConfig(), horizon=10, clusters=12)
+    below = budget_defaults(
+        TrainConfig(episodes=15_999), DQNConfig(), horizon=10, clusters=12, uavs=10
+    )
     assert (edge[1].lr, edge[1].updates_per_frame, below[1].lr) == (1e-4, 1 / 16, 1e-3)
     given = DQNConfig(
         updates_per_frame=0.5,
@@ -270,7 +286,9 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
         lr_decay_to=0.5,
         target_period=9,
     )
-    assert budget_defaults(TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12) == (
+    assert budget_defaults(
+        TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12, uavs=10
+    ) == (
         TrainConfig(episodes=400, envs=3),
         given,
     )
@@ -290,9 +308,9 @@ def test_the_step_size_decays_after_epsilon_by_default(inst, tmp_path):
     # At every cluster count the step falls linearly from where epsilon's decay ends to a tenth
     # at the last frame, unless a run asks for another fraction (1: the paper's constant step).
     for clusters in (1, 12, 25, 38, 50):
-        _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(), 60, clusters)
+        _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(), 60, clusters, 10)
         assert dqn.lr_decay_to == DEFAULT_LR_DECAY_TO == 0.1
-    _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(lr_decay_to=1.0), 60, 38)
+    _, dqn = budget_defaults(TrainConfig(episodes=20_000), DQNConfig(lr_decay_to=1.0), 60, 38, 10)
     assert dqn.lr_decay_to == 1.0
     out = tmp_path / "run"
     tr = Trainer(inst, _cfg("pco-marl", out_dir=str(out)), DQN.replace(lr_decay_to=0.1))
