@@ -509,3 +509,28 @@ def test_sweep_figure_cuts_the_seed_band_at_the_least_aoi(tmp_path, monkeypatch)
     ys = band.get_paths()[0].vertices[:, 1]
     half = 12.706204736 * np.std([1.1, 3.1], ddof=1) / np.sqrt(2)  # 2.1 -/+ 12.7: below 1
     assert ys.min() == pytest.approx(1.0) and ys.max() == pytest.approx(2.1 + half)
+
+
+def test_learner_cells_carry_their_schemes_target_period():
+    # C-RL over a joint action (U >= 2) updates its target every 1 000 steps in a long run; the
+    # per-UAV learners and C-RL at U = 1 keep 250 (rl.config.default_target_period). The key
+    # says which, so a change of the rule re-keys exactly the cells it changes.
+    study = get_study("fig-uavs")
+    budget = study.budget_class.resolve(
+        StudyOptions(
+            seeds=1,
+            episodes=20_000,
+            budget=(("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"])),
+        )
+    )
+    periods = {c.key: c.params["dqn"]["target_period"] for c in study.cells(budget)}
+    assert periods == {
+        "c-rl/U1/s0": 250,
+        "c-rl/U2/s0": 1_000,
+        "co-marl/U1/s0": 250,
+        "co-marl/U2/s0": 250,
+    }
+    short = study.budget_class.resolve(
+        StudyOptions(seeds=1, episodes=400, budget=(("uavs", [2]), ("methods", ["c-rl"])))
+    )
+    assert [c.params["dqn"]["target_period"] for c in study.cells(short)] == [250]
