@@ -71,6 +71,8 @@ class ReferenceTrainer:
             raise ValueError(
                 "replay_size: the reference trainer needs a replay of 1 or more frames"
             )
+        if dqn.target_update == "hard" and dqn.target_period is None:  # the same
+            raise ValueError("target_period: the reference trainer needs a period for hard updates")
         if dqn.lr_decay_to != 1.0:  # it steps at a constant lr
             raise ValueError("lr_decay_to: the reference trainer steps at a constant lr (1.0)")
         torch.manual_seed(seed)
