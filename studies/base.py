@@ -19,11 +19,12 @@ defaults and a ``QUICK`` set of reductions for ``--quick``; ``--seeds``, ``--epi
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import importlib
 import sys
 import time
 import typing
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -179,6 +180,10 @@ class Budget:
         for name in ("episodes", "seeds", "eval_episodes", "repeats"):
             if hasattr(self, name):
                 parts.append(f"{name.replace('_', ' ')} {getattr(self, name)}")
+        if getattr(self, "episodes_for", None):
+            parts.append(
+                "episodes " + ", ".join(f"{n} for {p}" for p, n in self.episodes_for.items())
+            )
         if getattr(self, "dqn", None):
             parts.append("DQN " + ", ".join(f"{k}={v}" for k, v in self.dqn.items()))
         return ", ".join(parts)
@@ -200,18 +205,35 @@ class LearnerBudget(Budget):
         Episodes between greedy evaluations of each learner during training, recorded as its
         cell's learning curve (``curve.eval_*``), so that a figure's record shows whether its
         learners had converged; 0 (the default): none, only the final score.
+    episodes_for : dict
+        Training episodes of the learner cells whose key matches a shell pattern, in place of
+        ``episodes`` (the first pattern that matches wins), e.g. ``{"c-rl/U2/*": 100000}``: a
+        figure whose learners converge at different budgets trains each at its own, and such
+        a cell's key is the one it has in a study run at that budget throughout.
     """
 
     episodes: int = 100_000
     envs: int = 64
     dqn: dict = field(default_factory=dict)
     eval_every: int = 0
+    episodes_for: dict = field(default_factory=dict)
 
-    def learner_params(self, instance: dict[str, Any], method: str) -> dict[str, Any]:
+    def episodes_of(self, key: str | None) -> int:
+        """Training episodes of the learner cell ``key`` (``episodes`` where no pattern of
+        ``episodes_for`` matches it, or where ``key`` is None)."""
+        if key is not None:
+            for pattern, episodes in self.episodes_for.items():
+                if fnmatch.fnmatchcase(key, pattern):
+                    return episodes
+        return self.episodes
+
+    def learner_params(
+        self, instance: dict[str, Any], method: str, key: str | None = None
+    ) -> dict[str, Any]:
         """Cell parameters of the learner ``method`` under this budget on ``instance`` (an
-        instance spec): its training run and DQN settings, written out
-        (:func:`learner_cell_params`)."""
-        train: dict[str, Any] = {"episodes": self.episodes, "envs": self.envs}
+        instance spec), for the cell ``key`` (:meth:`episodes_of`): its training run and DQN
+        settings, written out (:func:`learner_cell_params`)."""
+        train: dict[str, Any] = {"episodes": self.episodes_of(key), "envs": self.envs}
         if self.eval_every:  # only then in the key: budgets without evaluations keep theirs
             # One episode per evaluation, as the final score: the greedy policy is
             # deterministic on these instances.
@@ -232,6 +254,29 @@ class LearnerBudget(Budget):
             TrainConfig(episodes=self.episodes, envs=self.envs, eval_every=self.eval_every)
         except AoiOptError as exc:
             raise AoiOptError(f"budget: {exc}") from None
+        for pattern, episodes in self.episodes_for.items():
+            as_int(episodes, f"budget episodes_for[{pattern!r}]", 1, _AT_MOST["episodes"])
+            try:
+                TrainConfig(episodes=episodes, envs=self.envs, eval_every=self.eval_every)
+            except AoiOptError as exc:
+                raise AoiOptError(f"budget episodes_for[{pattern!r}]: {exc}") from None
+
+    def check_episodes_for(self, keys: Iterable[str]) -> None:
+        """Refuse a pattern of ``episodes_for`` that matches none of the learner cells ``keys``
+        (a misspelt pattern would otherwise train every cell at ``episodes`` unnoticed)."""
+        keys = list(keys)
+        for pattern in self.episodes_for:
+            if not any(fnmatch.fnmatchcase(k, pattern) for k in keys):
+                example = f" (keys look like {keys[0]!r})" if keys else ""
+                raise AoiOptError(
+                    f"budget episodes_for: pattern {pattern!r} matches no learner cell of"
+                    f" this study{example}"
+                )
+
+    def episodes_note(self) -> str:
+        """``N episodes`` and, with ``episodes_for``, the cells trained at another budget."""
+        others = "; ".join(f"{n} for the cells {p}" for p, n in self.episodes_for.items())
+        return f"{self.episodes} episodes" + (f" ({others})" if others else "")
 
 
 #: Integer budget fields (or their entries) that count something and so must be >= 1; every

@@ -101,6 +101,7 @@ class OptimalityGap(Study):
 
     def cells(self, budget: GapBudget) -> list[Cell]:
         out = []
+        learner_keys = []
         for u in budget.uavs:
             for t in budget.horizons:
                 scenario = Scenario.preset(budget.preset, uavs=u, horizon=t)
@@ -147,12 +148,15 @@ class OptimalityGap(Study):
                                     "seed": s,
                                     "episodes": budget.eval_episodes,
                                 }
+                                key = f"{name}/{where}/s{s}"
                                 if m.kind == "learner":
-                                    params.update(budget.learner_params(params["instance"], name))
+                                    params.update(
+                                        budget.learner_params(params["instance"], name, key)
+                                    )
                                     params["episodes"] = 1  # the greedy policy is deterministic
-                                out.append(
-                                    Cell.make(self.name, f"{name}/{where}/s{s}", m.task, **params)
-                                )
+                                    learner_keys.append(key)
+                                out.append(Cell.make(self.name, key, m.task, **params))
+        budget.check_episodes_for(learner_keys)
         return out
 
     def report(self, records, budget: GapBudget, out_dir: Path, quick: bool) -> StudyReport:

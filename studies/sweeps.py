@@ -177,6 +177,7 @@ class _Sweep(Study):
 
     def cells(self, budget) -> list[Cell]:
         out = []
+        learner_keys = []
         for where, overrides, tags in self.settings(budget):
             scenario = Scenario.preset(budget.preset, **overrides)
             for name in budget.methods:
@@ -186,6 +187,7 @@ class _Sweep(Study):
                 ):
                     continue
                 for s in range(budget.seeds):
+                    key = f"{name}/{where}/s{s}"
                     params: dict[str, Any] = {
                         "method": name,
                         "instance": instance_spec(budget.preset, seed=s, **overrides),
@@ -193,15 +195,17 @@ class _Sweep(Study):
                         "seed": s,
                     }
                     if m.kind == "learner":
-                        params.update(budget.learner_params(params["instance"], name))
+                        params.update(budget.learner_params(params["instance"], name, key))
                         params["episodes"] = 1  # the greedy policy is deterministic
+                        learner_keys.append(key)
                     elif m.kind == "policy":
                         params["episodes"] = budget.eval_episodes if m.seeded else 1
                         if name == "mpc" and budget.mpc_options:
                             params["options"] = dict(budget.mpc_options)
                     elif m.kind == "certified":
                         params["time_limit"] = float(budget.certify_time)
-                    out.append(Cell.make(self.name, f"{name}/{where}/s{s}", m.task, **params))
+                    out.append(Cell.make(self.name, key, m.task, **params))
+        budget.check_episodes_for(learner_keys)
         return out
 
     # ------------------------------------------------------------------ report
@@ -437,7 +441,7 @@ def _paper_setting(budget) -> bool:
 def _doc_summary(budget) -> str:
     return (
         f"Preset `{budget.preset}`; {budget.seeds} seed(s) per point (instance seed = training"
-        f" seed); learners trained for {budget.episodes} episodes ({budget.envs} in parallel),"
+        f" seed); learners trained for {budget.episodes_note()} ({budget.envs} in parallel),"
         f" greedy policy scored; random walk scored over {budget.eval_episodes} episodes."
         " Bands: 95% confidence interval of the mean over seeds. Bound: scheduling bound"
         " (with zeta = 0 for the average AoI). Certified: the optimum of P1 lies between the"

@@ -10,6 +10,7 @@ import csv
 import json
 import os
 import pickle
+import re
 from pathlib import Path
 
 import numpy as np
@@ -534,3 +535,40 @@ def test_learner_cells_carry_their_schemes_target_period():
         StudyOptions(seeds=1, episodes=400, budget=(("uavs", [2]), ("methods", ["c-rl"])))
     )
     assert [c.params["dqn"]["target_period"] for c in study.cells(short)] == [250]
+
+
+def _fig_uavs_cells(*budget):
+    study = get_study("fig-uavs")
+    common = (("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"]))
+    b = study.budget_class.resolve(StudyOptions(seeds=1, budget=common + budget))
+    b.validate()
+    return {c.key: c for c in study.cells(b)}
+
+
+def test_episodes_for_trains_the_matching_cells_at_their_own_budget():
+    # C-RL at U = 2 converges later than the rest: episodes_for trains only its cells longer,
+    # and each such cell is the very cell (same key digest) of a study run at that budget.
+    mixed = _fig_uavs_cells(("episodes", 20_000), ("episodes_for", {"c-rl/U2/*": 100_000}))
+    short = _fig_uavs_cells(("episodes", 20_000))
+    long = _fig_uavs_cells(("episodes", 100_000))
+    assert {k: c.params["train"]["episodes"] for k, c in mixed.items()} == {
+        "c-rl/U1/s0": 20_000,
+        "c-rl/U2/s0": 100_000,
+        "co-marl/U1/s0": 20_000,
+        "co-marl/U2/s0": 20_000,
+    }
+    assert mixed["c-rl/U2/s0"].digest == long["c-rl/U2/s0"].digest
+    assert all(mixed[k].digest == short[k].digest for k in mixed if k != "c-rl/U2/s0")
+
+
+@pytest.mark.parametrize(
+    ("episodes_for", "message"),
+    [
+        ({"c-rl/U9/*": 100_000}, "pattern 'c-rl/U9/*' matches no learner cell"),
+        ({"c-rl/U2/*": 0}, "episodes_for['c-rl/U2/*']: got 0"),
+        ({"c-rl/U2/*": "many"}, "episodes_for['c-rl/U2/*']"),
+    ],
+)
+def test_episodes_for_refuses_a_pattern_or_budget_it_cannot_use(episodes_for, message):
+    with pytest.raises(AoiOptError, match=re.escape(message)):
+        _fig_uavs_cells(("episodes_for", episodes_for))
