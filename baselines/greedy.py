@@ -98,7 +98,9 @@ class GreedyPlanner(Planner):
         self.power = instance.service_power
         # No frame looks further than the horizon, so neither does the table (nor its memory).
         depth = min(self.lookahead, s.horizon)
-        self.table = self.coef * lookahead_power(instance, depth)  # (L, n_cells, C)
+        self.table = lookahead_power(instance, depth)  # (L, n_cells, C), inf at no-fly cells
+        # Only the finite entries are scaled: with zeta = 0, 0 * inf would turn no-fly cells nan.
+        self.table[np.isfinite(self.table)] *= self.coef
 
     def act(self, state):
         key = np.concatenate([state.cells, state.ages, state.frame[:, None]], axis=1)
