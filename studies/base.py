@@ -441,6 +441,8 @@ def run_study(
     budget = study.budget(options)
     cells = study.cells(budget)
     select_cells(cells, only)  # a pattern that matches no cell is refused before any runs
+    if isinstance(budget, LearnerBudget):  # so is an episodes_for pattern, over learner cells
+        budget.check_episodes_for(c.key for c in cells if c.task == "learner")
     out = Path(out_dir) if out_dir is not None else Path("runs") / name
     with study_lock(out):  # one study per folder: a second is refused at once
         return _run_locked(

@@ -101,7 +101,6 @@ class OptimalityGap(Study):
 
     def cells(self, budget: GapBudget) -> list[Cell]:
         out = []
-        learner_keys = []
         for u in budget.uavs:
             for t in budget.horizons:
                 scenario = Scenario.preset(budget.preset, uavs=u, horizon=t)
@@ -154,9 +153,7 @@ class OptimalityGap(Study):
                                         budget.learner_params(params["instance"], name, key)
                                     )
                                     params["episodes"] = 1  # the greedy policy is deterministic
-                                    learner_keys.append(key)
                                 out.append(Cell.make(self.name, key, m.task, **params))
-        budget.check_episodes_for(learner_keys)
         return out
 
     def report(self, records, budget: GapBudget, out_dir: Path, quick: bool) -> StudyReport:

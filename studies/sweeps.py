@@ -177,7 +177,6 @@ class _Sweep(Study):
 
     def cells(self, budget) -> list[Cell]:
         out = []
-        learner_keys = []
         for where, overrides, tags in self.settings(budget):
             scenario = Scenario.preset(budget.preset, **overrides)
             for name in budget.methods:
@@ -197,7 +196,6 @@ class _Sweep(Study):
                     if m.kind == "learner":
                         params.update(budget.learner_params(params["instance"], name, key))
                         params["episodes"] = 1  # the greedy policy is deterministic
-                        learner_keys.append(key)
                     elif m.kind == "policy":
                         params["episodes"] = budget.eval_episodes if m.seeded else 1
                         if name == "mpc" and budget.mpc_options:
@@ -205,7 +203,6 @@ class _Sweep(Study):
                     elif m.kind == "certified":
                         params["time_limit"] = float(budget.certify_time)
                     out.append(Cell.make(self.name, key, m.task, **params))
-        budget.check_episodes_for(learner_keys)
         return out
 
     # ------------------------------------------------------------------ report

@@ -74,7 +74,6 @@ class Trajectories(Study):
         tags = {"preset": b.preset, "uavs": b.uavs, "horizon": b.horizon}
         tags["instance_seed"] = b.instance_seed
         out = []
-        learner_keys = []
         for name in b.methods:
             m = method(name)
             common = {"method": name, "instance": spec, "tags": tags, "return_plan": True}
@@ -85,7 +84,6 @@ class Trajectories(Study):
             elif m.kind == "learner":
                 for s in range(b.seeds):
                     key = f"{name}/s{s}"
-                    learner_keys.append(key)
                     out.append(
                         Cell.make(
                             self.name, key, "learner", seed=s, episodes=1,
@@ -94,7 +92,6 @@ class Trajectories(Study):
                     )  # fmt: skip
             else:
                 out.append(Cell.make(self.name, name, "policy", seed=0, episodes=1, **common))
-        b.check_episodes_for(learner_keys)
         return out
 
     def report(self, records, b: TrajectoryBudget, out_dir: Path, quick: bool) -> StudyReport:

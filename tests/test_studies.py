@@ -569,6 +569,8 @@ def test_episodes_for_trains_the_matching_cells_at_their_own_budget():
         ({"c-rl/U2/*": "many"}, "episodes_for['c-rl/U2/*']"),
     ],
 )
-def test_episodes_for_refuses_a_pattern_or_budget_it_cannot_use(episodes_for, message):
+def test_episodes_for_refuses_a_pattern_or_budget_it_cannot_use(episodes_for, message, tmp_path):
+    common = (("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"]))
+    options = StudyOptions(seeds=1, budget=common + (("episodes_for", episodes_for),))
     with pytest.raises(AoiOptError, match=re.escape(message)):
-        _fig_uavs_cells(("episodes_for", episodes_for))
+        run_study("fig-uavs", options, out_dir=tmp_path, report_only=True, progress=False)
