@@ -33,7 +33,9 @@ choice, made to learn well on the batched trainer and written down here:
 * epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames, and the
   step size falls linearly over the second half from ``lr`` to a tenth of it at the last frame
   (``lr_decay_to`` 0.1, :data:`DEFAULT_LR_DECAY_TO`; 1 gives the paper's constant step);
-* hard target updates every 250 gradient steps (soft updates with ``tau`` as an option);
+* hard target updates every 250 gradient steps, every 1 000 in a long run for a learner with
+  many actions (C-RL at U >= 2, any learner on more than 25 clusters:
+  :func:`default_target_period`); soft updates with ``tau`` as an option;
 * rewards are multiplied by ``reward_scale`` = 0.1 before learning (a positive scale changes no
   greedy policy);
 * reward centering (Naik et al., 2024, "Reward Centering"): each learner subtracts a running
@@ -372,32 +374,50 @@ def default_replay_size(clusters: int) -> int:
     return min(MAX_REPLAY, round(REPLAY_AT_FLOOR * scale))
 
 
-#: Gradient steps between hard target updates: of the per-UAV learners, and of C-RL's one
-#: learner over the joint action in a long run (see default_target_period).
+#: Gradient steps between hard target updates: of the per-UAV learners on up to
+#: CLUSTERS_AT_FLOOR clusters, and of the learners with many actions in a long run (see
+#: default_target_period).
 TARGET_PERIOD = 250
-CRL_TARGET_PERIOD = 1000
+SLOW_TARGET_PERIOD = 1000
 
 
-def default_target_period(scheme: str, uavs: int, frames: int) -> int:
-    """Gradient steps between hard target updates for ``scheme`` with ``uavs`` UAVs in a run of
-    ``frames`` training frames (of one episode each).
+def default_target_period(scheme: str, uavs: int, frames: int, clusters: int) -> int:
+    """Gradient steps between hard target updates for ``scheme`` with ``uavs`` UAVs on
+    ``clusters`` clusters, in a run of ``frames`` training frames (of one episode each).
 
-    1 000 for C-RL over a joint action (U >= 2) in a long run (from :data:`SHORT_RUN_FRAMES`
-    on); 250 otherwise: the per-UAV learners, C-RL at U = 1 (one UAV's 5 C actions, as each
-    per-UAV learner has) and short runs. Why: C-RL's one learner picks the joint action of all
-    UAVs ((5 C)^U outputs: 3 600 at U = 2 on the paper scenario), and at
-    250 its Q values drift up without bound: at U = 2, 20 000 episodes, its mean Q rose from 0
-    to 30 while its greedy policy ended level with the random walk (P1 6.44-7.13 on three
-    instances, the random walk 6.65-6.68), and at the paper's 100 000 episodes the mean Q
-    reached 1.8e4 and 1.1e5 and the final P1 12.2 and 11.1. Updated every 1 000 steps the
-    target held the mean Q near 2 and the same run (instance 0) ended at P1 3.99 (greedy
-    planner 3.72); a Huber loss or half the step size did not stop the drift
-    (``results/crl-u2-probes/``). At U = 1 (60 outputs) 1 000 ended 0.1-0.5% above 250 on P1
-    on each of the three ``fig-uavs-20k`` instances, and the per-UAV learners keep 250: with
-    many clusters 1 000 did not stop their collapse (:func:`default_replay_size`).
+    1 000 in a long run (from :data:`SHORT_RUN_FRAMES` on) for a learner with many actions:
+    C-RL over a joint action (U >= 2), and any learner on more than
+    :data:`CLUSTERS_AT_FLOOR` = 25 clusters (5 C > 125 actions per UAV); 250 otherwise: the
+    per-UAV learners and C-RL at U = 1 on up to 25 clusters (the paper scenario has 12), and
+    short runs.
+
+    Why, C-RL: its one learner picks the joint action of all UAVs ((5 C)^U outputs: 3 600 at
+    U = 2 on the paper scenario), and at 250 its Q values drift up without bound: at U = 2,
+    20 000 episodes, its mean Q rose from 0 to 30 while its greedy policy ended level with the
+    random walk (P1 6.44-7.13 on three instances, the random walk 6.65-6.68), and at the
+    paper's 100 000 episodes the mean Q reached 1.8e4 and 1.1e5 and the final P1 12.2 and
+    11.1. Updated every 1 000 steps the target held the mean Q near 2 and the same run
+    (instance 0) ended at P1 3.99 (greedy planner 3.72); a Huber loss or half the step size
+    did not stop the drift (``results/crl-u2-probes/``). At U = 1 (60 outputs) 1 000 ended
+    0.1-0.5% above 250 on P1 on each of the three ``fig-uavs-20k`` instances.
+
+    Why, many clusters: at the paper's 100 000 episodes on 30 clusters (half duplex 25 Mbps,
+    U = 10) Co- and PCo-MARL at 250 reach an average AoI of 2.02-2.04 by 55 000 episodes, then
+    collapse once epsilon is at its floor: within one batch of episodes their greedy policies
+    stop following the ages (greedy AoI 7.2-10.9 at the worst evaluation; Co-MARL's network
+    at 60 000 episodes on instance 1 keeps serving clusters it has just served, mean age 1.8
+    against 3.0 at 55 000, from afar, 13 times the power per service), and they end above
+    their own 20 000-episode runs (PCo 2.149 and 2.207, Co 2.168 on instance 1). With 1 000
+    the same runs end lower: PCo-MARL at P1 2.314 and 2.195 (AoI 2.061, 2.008; 2.430 and 2.562
+    at 250), Co-MARL on instance 1 at 2.163 (AoI 1.999; 2.551 at 250), below the greedy
+    planner's 2.180 and the best plan known; their worst evaluations after the floor 2.061-2.606
+    (``results/fig-rate-100k/``). On 12 clusters the per-UAV learners at 250 hold level to
+    100 000 episodes (``learner-settings-100k-u10``), so they keep it there.
     """
-    if scheme == "c-rl" and int(uavs) >= 2 and frames >= SHORT_RUN_FRAMES:
-        return CRL_TARGET_PERIOD
+    long_run = frames >= SHORT_RUN_FRAMES
+    joint = scheme == "c-rl" and int(uavs) >= 2
+    if long_run and (joint or int(clusters) > CLUSTERS_AT_FLOOR):
+        return SLOW_TARGET_PERIOD
     return TARGET_PERIOD
 
 
@@ -444,8 +464,9 @@ def budget_defaults(
     * ``lr`` = 1e-4 (the paper's) from 160 000 frames on, 1e-3 in a shorter run (measured on
       400 episodes of the small scenario, training seeds 0-11: at 1e-4 Co-MARL beat round
       robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12);
-    * ``target_period`` = :func:`default_target_period` (``config.scheme``, ``uavs``, F):
-      1 000 for C-RL at U >= 2 from 160 000 frames on, 250 otherwise.
+    * ``target_period`` = :func:`default_target_period` (``config.scheme``, ``uavs``, F,
+      ``clusters``): 1 000 from 160 000 frames on for C-RL at U >= 2 and on more than 25
+      clusters, 250 otherwise.
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -465,5 +486,5 @@ def budget_defaults(
     if dqn.lr is None:
         changes["lr"] = PAPER_LR if frames >= SHORT_RUN_FRAMES else SHORT_RUN_LR
     if dqn.target_period is None:
-        changes["target_period"] = default_target_period(config.scheme, uavs, frames)
+        changes["target_period"] = default_target_period(config.scheme, uavs, frames, clusters)
     return config, (dqn.replace(**changes) if changes else dqn)

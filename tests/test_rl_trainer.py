@@ -262,6 +262,16 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
         for n, u in ((100_000, 2), (400, 2), (100_000, 1))
     ]
     assert [d.target_period for d in crl] == [1_000, 250, 250]  # joint actions, long runs only
+    # Any learner on more than 25 clusters (5 C > 125 actions per UAV): slower in a long run too.
+    many = [
+        budget_defaults(TrainConfig(scheme=sc, episodes=n), DQNConfig(), 60, c, 10)[1]
+        for sc, n, c in (("pco-marl", 100_000, 30), ("co-marl", 20_000, 26), ("d-marl", 400, 30))
+    ]
+    assert [d.target_period for d in many] == [1_000, 1_000, 250]
+    edge = budget_defaults(
+        TrainConfig(scheme="pco-marl", episodes=100_000), DQNConfig(), 60, 25, 10
+    )
+    assert edge[1].target_period == 250
     short = budget_defaults(
         TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=12, uavs=10
     )

@@ -514,8 +514,9 @@ def test_sweep_figure_cuts_the_seed_band_at_the_least_aoi(tmp_path, monkeypatch)
 
 def test_learner_cells_carry_their_schemes_target_period():
     # C-RL over a joint action (U >= 2) updates its target every 1 000 steps in a long run; the
-    # per-UAV learners and C-RL at U = 1 keep 250 (rl.config.default_target_period). The key
-    # says which, so a change of the rule re-keys exactly the cells it changes.
+    # per-UAV learners and C-RL at U = 1 on the paper scenario's 12 clusters keep 250
+    # (rl.config.default_target_period). The key says which, so a change of the rule re-keys
+    # exactly the cells it changes.
     study = get_study("fig-uavs")
     budget = study.budget_class.resolve(
         StudyOptions(
@@ -535,6 +536,38 @@ def test_learner_cells_carry_their_schemes_target_period():
         StudyOptions(seeds=1, episodes=400, budget=(("uavs", [2]), ("methods", ["c-rl"])))
     )
     assert [c.params["dqn"]["target_period"] for c in study.cells(short)] == [250]
+
+
+def test_rate_cells_on_many_clusters_take_the_slower_target_and_only_they_are_rekeyed():
+    # Half duplex at 25 Mbps has 30 clusters, at 30 Mbps 25: from 26 clusters on the learners
+    # update their target every 1 000 steps in a long run. A study run with the old period
+    # given explicitly has the old cells (same key digest), so earlier records stay reachable.
+    study = get_study("fig-rate")
+
+    def cells(*extra):
+        budget = study.budget_class.resolve(
+            StudyOptions(
+                seeds=1,
+                episodes=20_000,
+                budget=(("rates_mbps", [25, 30]), ("duplex", ["half"]))
+                + (("methods", ["pco-marl", "d-marl"]),)
+                + extra,
+            )
+        )
+        budget.validate()
+        return {c.key: c for c in study.cells(budget)}
+
+    now, old = cells(), cells(("dqn", {"target_period": 250}))
+    assert {k: c.params["dqn"]["target_period"] for k, c in now.items()} == {
+        "pco-marl/half-R25/s0": 1_000,
+        "d-marl/half-R25/s0": 1_000,
+        "pco-marl/half-R30/s0": 250,
+        "d-marl/half-R30/s0": 250,
+    }
+    assert {k for k in now if now[k].digest != old[k].digest} == {
+        "pco-marl/half-R25/s0",
+        "d-marl/half-R25/s0",
+    }
 
 
 def _fig_uavs_cells(*budget):
