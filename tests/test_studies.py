@@ -543,15 +543,14 @@ def test_rate_cells_on_many_clusters_take_the_slower_target_and_only_they_are_re
     # update their target every 1 000 steps in a long run. A study run with the old period
     # given explicitly has the old cells (same key digest), so earlier records stay reachable.
     study = get_study("fig-rate")
+    rates = (("rates_mbps", [25, 30]), ("duplex", ["half"]), ("methods", ["pco-marl", "d-marl"]))
 
     def cells(*extra):
         budget = study.budget_class.resolve(
             StudyOptions(
                 seeds=1,
                 episodes=20_000,
-                budget=(("rates_mbps", [25, 30]), ("duplex", ["half"]))
-                + (("methods", ["pco-marl", "d-marl"]),)
-                + extra,
+                budget=rates + extra,
             )
         )
         budget.validate()
@@ -570,10 +569,13 @@ def test_rate_cells_on_many_clusters_take_the_slower_target_and_only_they_are_re
     }
 
 
+#: A small fig-uavs budget with both kinds of C-RL cell (U = 1, 2) and a per-UAV learner.
+_FIG_UAVS_SMALL = (("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"]))
+
+
 def _fig_uavs_cells(*budget):
     study = get_study("fig-uavs")
-    common = (("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"]))
-    b = study.budget_class.resolve(StudyOptions(seeds=1, budget=common + budget))
+    b = study.budget_class.resolve(StudyOptions(seeds=1, budget=_FIG_UAVS_SMALL + budget))
     b.validate()
     return {c.key: c for c in study.cells(b)}
 
@@ -603,7 +605,6 @@ def test_episodes_for_trains_the_matching_cells_at_their_own_budget():
     ],
 )
 def test_episodes_for_refuses_a_pattern_or_budget_it_cannot_use(episodes_for, message, tmp_path):
-    common = (("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"]))
-    options = StudyOptions(seeds=1, budget=common + (("episodes_for", episodes_for),))
+    options = StudyOptions(seeds=1, budget=_FIG_UAVS_SMALL + (("episodes_for", episodes_for),))
     with pytest.raises(AoiOptError, match=re.escape(message)):
         run_study("fig-uavs", options, out_dir=tmp_path, report_only=True, progress=False)
