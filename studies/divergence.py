@@ -7,9 +7,12 @@ and the training average AoI rises with it. :func:`summarise` reads one run and 
 lowest training average AoI, the loss's lowest value after the first quarter of the run
 (before it the loss still falls from its start), the first row past that minimum where the
 loss is more than ``factor`` times it (the onset; None if the loss never got there), the
-training average over the last rows, and the greedy evaluations.
+training average over the last rows, and the greedy evaluations. With ``--from E`` each line
+ends with the worst greedy average AoI and the best greedy P1 among the evaluations at E
+training episodes or more (for example after epsilon's floor: ``--from 55000`` in a run of
+100 000 episodes, whose epsilon reaches its floor at 50 000).
 
-    python -m studies.divergence RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]
+    python -m studies.divergence [--from EPISODES] RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]
 
 A cell record's curve holds every ``len(rows) // 200``-th row, so its onset is the first kept
 row past the threshold (up to that many rows later than in the full ``metrics.csv``).
@@ -47,15 +50,35 @@ class RunSummary:
     last_loss: float
     onset_at: int | None  # first row after min_loss_at with loss > factor * min_loss
     evaluations: tuple[tuple[int, float], ...]  # (episodes, greedy average AoI)
+    evaluation_p1: tuple[tuple[int, float], ...] = ()  # (episodes, greedy P1)
 
-    def line(self) -> str:
+    def extremes_from(self, start: int) -> tuple[tuple[int, float], tuple[int, float]] | None:
+        """The worst greedy average AoI and the best greedy P1, each as (episodes, value),
+        among the evaluations at ``start`` training episodes or more; None if there are none."""
+        aoi = [ev for ev in self.evaluations if ev[0] >= start]
+        p1 = [ev for ev in self.evaluation_p1 if ev[0] >= start]
+        if not aoi or not p1:
+            return None
+        return max(aoi, key=lambda ev: ev[1]), min(p1, key=lambda ev: ev[1])
+
+    def line(self, start: int | None = None) -> str:
         onset = "none" if self.onset_at is None else str(self.onset_at)
         evals = " ".join(f"{e}:{a:.3f}" for e, a in self.evaluations) or "none"
-        return (
+        text = (
             f"{self.name}: {self.episodes} episodes; training average AoI lowest "
             f"{self.min_train_aoi:.3f} at {self.min_train_aoi_at}, last {self.last_train_aoi:.3f}; "
             f"TD loss lowest {self.min_loss:.4f} at {self.min_loss_at}, last {self.last_loss:.4f}, "
             f"onset (> {ONSET_FACTOR:g}x lowest) {onset}; greedy AoI {evals}"
+        )
+        if start is None:
+            return text
+        extremes = self.extremes_from(start)
+        if extremes is None:
+            return f"{text}; from {start}: no evaluations"
+        (worst_at, worst), (best_at, best) = extremes
+        return (
+            f"{text}; from {start}: worst greedy AoI {worst:.3f} at {worst_at}, "
+            f"best greedy P1 {best:.3f} at {best_at}"
         )
 
 
@@ -78,10 +101,10 @@ def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
     after = [r for r in settled if r["episodes"] > floor["episodes"]]
     onset = next((r for r in after if r["loss"] > factor * floor["loss"]), None)
     last = rows[-LAST_ROWS:]
-    evals = tuple(
-        (int(r["episodes"]), r["eval_average_aoi"])
-        for r in every_row
-        if r["eval_average_aoi"] != ""
+    evaluated = [r for r in every_row if r["eval_average_aoi"] != ""]
+    evals = tuple((int(r["episodes"]), r["eval_average_aoi"]) for r in evaluated)
+    p1 = tuple(
+        (int(r["episodes"]), r["eval_objective"]) for r in evaluated if r["eval_objective"] != ""
     )
     return RunSummary(
         name=name,
@@ -94,6 +117,7 @@ def summarise(path: str | Path, factor: float = ONSET_FACTOR) -> RunSummary:
         last_loss=rows[-1]["loss"],
         onset_at=None if onset is None else int(onset["episodes"]),
         evaluations=evals,
+        evaluation_p1=p1,
     )
 
 
@@ -107,28 +131,54 @@ def _record_rows(path: Path) -> list[dict]:
         )
     nan_if_none = [math.nan if x is None else x for x in curve["loss"]]
     rows = [
-        {"episodes": e, "train_average_aoi": a, "loss": loss, "eval_average_aoi": ""}
+        {
+            "episodes": e,
+            "train_average_aoi": a,
+            "loss": loss,
+            "eval_average_aoi": "",
+            "eval_objective": "",
+        }
         for e, a, loss in zip(
             curve["episodes"], curve["train_average_aoi"], nan_if_none, strict=True
         )
     ]
-    evals = zip(curve.get("eval_episodes", []), curve.get("eval_average_aoi", []), strict=True)
-    rows += [{"episodes": e, "train_average_aoi": "", "eval_average_aoi": a} for e, a in evals]
+    evals = zip(
+        curve.get("eval_episodes", []),
+        curve.get("eval_average_aoi", []),
+        curve.get("eval_objective", []),
+        strict=True,
+    )
+    rows += [
+        {"episodes": e, "train_average_aoi": "", "eval_average_aoi": a, "eval_objective": p1}
+        for e, a, p1 in evals
+    ]
     return rows
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print one line per run given on the command line; exit 2 on a missing or empty file."""
+    """Print one line per run given on the command line; exit 2 on a missing or empty file
+    or a bad ``--from``."""
     paths = list(sys.argv[1:] if argv is None else argv)
+    start = None
+    if paths[:1] == ["--from"]:
+        value = paths[1] if len(paths) > 1 else ""
+        if not value.isdigit():
+            print(
+                f"error: --from: need a whole number of episodes >= 0, got {value!r}",
+                file=sys.stderr,
+            )
+            return 2
+        start, paths = int(value), paths[2:]
     if not paths:
         print(
-            "usage: python -m studies.divergence RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]",
+            "usage: python -m studies.divergence [--from EPISODES] "
+            "RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]",
             file=sys.stderr,
         )
         return 2
     for p in paths:
         try:
-            print(summarise(p).line())
+            print(summarise(p).line(start))
         except (OSError, ValueError, KeyError) as exc:
             print(f"error: {p}: {exc}", file=sys.stderr)
             return 2

@@ -61,3 +61,31 @@ def test_a_cell_record_curve_keeps_the_loss_and_gives_the_same_summary(tmp_path)
     del curve["loss"]
     (tmp_path / "old.json").write_text(json.dumps({"result": {"curve": curve}}))
     assert main([str(tmp_path / "old.json")]) == 2
+
+
+def test_from_gives_the_worst_aoi_and_best_p1_of_the_late_evaluations(tmp_path, capsys):
+    import json
+
+    from rl.train_metrics import read_metrics
+    from studies.tasks import _curve
+
+    losses = [0.02, 0.01, 0.005, 0.004, 0.003, 0.0035, 0.005, 0.0095, 0.05, 1.0]
+    aois = [5.0, 4.8, 4.5, 4.3, 4.1, 4.0, 4.1, 4.6, 6.0, 7.0]
+    # P1 is AoI + 0.5 (_write): the early 9.9 and the late 3.0 are left out or kept by --from.
+    _write(tmp_path / "metrics.csv", losses, aois, evals={128: 9.9, 320: 4.2, 448: 3.0, 640: 9.5})
+    s = summarise(tmp_path)
+    assert s.evaluation_p1 == ((128, 10.4), (320, 4.7), (448, 3.5), (640, 10.0))
+    assert s.extremes_from(300) == ((640, 9.5), (448, 3.5))
+    assert s.extremes_from(0) == ((128, 9.9), (448, 3.5))
+    assert s.extremes_from(641) is None
+    curve = _curve(read_metrics(tmp_path / "metrics.csv"))
+    (tmp_path / "cell.json").write_text(json.dumps({"result": {"curve": curve}}))
+    assert summarise(tmp_path / "cell.json").extremes_from(300) == s.extremes_from(300)
+    assert main(["--from", "300", str(tmp_path / "cell.json")]) == 0
+    out = capsys.readouterr().out
+    assert out.strip().endswith(
+        "from 300: worst greedy AoI 9.500 at 640, best greedy P1 3.500 at 448"
+    )
+    assert main(["--from", "-5", str(tmp_path)]) == 2
+    assert main(["--from"]) == 2
+    assert "--from" in capsys.readouterr().err
