@@ -23,9 +23,11 @@ from __future__ import annotations
 import json
 import math
 import sys
+from argparse import ArgumentTypeError
 from dataclasses import dataclass
 from pathlib import Path
 
+from aoi_opt.cli import nonnegative_int
 from rl.train_metrics import read_metrics
 
 __all__ = ["RunSummary", "summarise", "main"]
@@ -161,14 +163,12 @@ def main(argv: list[str] | None = None) -> int:
     paths = list(sys.argv[1:] if argv is None else argv)
     start = None
     if paths[:1] == ["--from"]:
-        value = paths[1] if len(paths) > 1 else ""
-        if not value.isdigit():
-            print(
-                f"error: --from: need a whole number of episodes >= 0, got {value!r}",
-                file=sys.stderr,
-            )
+        try:
+            start = nonnegative_int(paths[1] if len(paths) > 1 else "")
+        except ArgumentTypeError as exc:
+            print(f"error: --from: {exc}", file=sys.stderr)
             return 2
-        start, paths = int(value), paths[2:]
+        paths = paths[2:]
     if not paths:
         print(
             "usage: python -m studies.divergence [--from EPISODES] "
