@@ -69,6 +69,7 @@ __all__ = [
     "instance_from_args",
     "positive_int",
     "nonnegative_int",
+    "OneLineParser",
     "output_path",
     "add_policy_arguments",
     "key_values",
@@ -109,15 +110,20 @@ class Command:
     description: str | None = None
 
 
-class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose usage errors are one line and a hint, exit status 2."""
+class OneLineParser(argparse.ArgumentParser):
+    """An ArgumentParser whose usage errors are one line and a hint, exit status 2.
 
-    def __init__(self, *args, **kwargs):
+    ``tool`` names who speaks at the start of that line (default ``aoi-opt``; a
+    ``python -m studies.X`` tool gives its own name). Subcommand parsers inherit the class.
+    """
+
+    def __init__(self, *args, tool: str = PROG, **kwargs):
         kwargs.setdefault("allow_abbrev", False)  # a new option must never change an old one
         super().__init__(*args, **kwargs)
+        self.tool = tool
 
     def error(self, message: str):
-        self.exit(2, f"{PROG}: error: {_one_line(message)} (try '{self.prog} --help')\n")
+        self.exit(2, f"{self.tool}: error: {_one_line(message)} (try '{self.prog} --help')\n")
 
 
 # ---------------------------------------------------------------------- argument types
@@ -680,7 +686,7 @@ def build_parser(
         Commands to offer besides the built-in and installed ones (a source checkout's
         ``python -m studies``); an installed entry point of the same name wins.
     """
-    parser = _Parser(
+    parser = OneLineParser(
         prog=PROG,
         description="Age-of-Information minimisation for a UAV swarm (see 'aoi-opt CMD --help').",
     )

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aoi_opt.cli import OneLineParser, nonnegative_int, positive_int
 from aoi_opt.errors import AoiOptError
 from aoi_opt.instance import Instance
 from aoi_opt.policy import Policy
@@ -91,8 +92,10 @@ def _epsilons(text: str) -> list[float]:
 def main(argv: list[str] | None = None) -> int:
     """Print one line per epsilon and compared policy; exit 2 on bad input or an unreadable
     checkpoint."""
-    p = argparse.ArgumentParser(
-        prog="python -m studies.exploration", description=" ".join(__doc__.split("\n\n")[0].split())
+    p = OneLineParser(
+        prog="python -m studies.exploration",
+        tool="studies.exploration",
+        description=" ".join(__doc__.split("\n\n")[0].split()),
     )
     p.add_argument("checkpoint", help="checkpoint.pt or policy.pt of a training run")
     p.add_argument(
@@ -102,8 +105,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="E,E,...",
         help="exploration rates in [0, 1], comma-separated (default 0,0.02,0.05,0.1)",
     )
-    p.add_argument("--episodes", type=int, default=20, metavar="N", help="episodes per epsilon > 0")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the exploration")
+    p.add_argument(
+        "--episodes", type=positive_int, default=20, metavar="N", help="episodes per epsilon > 0"
+    )
+    p.add_argument(
+        "--seed", type=nonnegative_int, default=0, metavar="S", help="seed of the exploration"
+    )
     p.add_argument(
         "--compare",
         action="append",
@@ -113,8 +120,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     try:
-        if args.episodes < 1:
-            raise AoiOptError(f"--episodes: must be an integer >= 1, got {args.episodes}")
         greedy = LearnedPolicy.from_checkpoint(args.checkpoint)  # read once, for every epsilon
         instance = greedy.instance
         for eps in args.epsilons:

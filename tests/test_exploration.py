@@ -77,10 +77,23 @@ def test_the_command_prints_a_line_per_policy_and_exits_2_on_bad_input(d_marl_ru
     assert "(1 episodes)" in lines[0] and "(3 episodes)" in lines[1]
     assert main([path, "--epsilons", "", "--episodes", "2", "--compare", "greedy"]) == 0
     assert [ln.split(":")[0] for ln in capsys.readouterr().out.strip().splitlines()] == ["greedy"]
-    for argv in ([path, "--epsilons", "2"], ["/nonexistent/policy.pt"], [path, "--episodes", "0"]):
+    for argv in ([path, "--epsilons", "2"], ["/nonexistent/policy.pt"]):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error:")
+    # Usage errors come from the project's parser: one line naming the option, exit 2.
+    for argv, option in (
+        ([path, "--episodes", "0"], "--episodes"),
+        ([path, "--seed", "-1"], "--seed"),
+        ([path, "--epsilons", "a,b"], "--epsilons"),
+        ([], "checkpoint"),
+    ):
+        with pytest.raises(SystemExit) as stop:
+            main(argv)
+        assert stop.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("studies.exploration: error:"), err
+        assert option in err[0]
 
 
 def test_aoi_opt_evaluate_scores_epsilon_greedy(d_marl_run, capsys):
