@@ -66,7 +66,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from aoi_opt import Scenario, make_instance
-from rl.config import PAPER_LR, DQNConfig, TrainConfig
+from rl.config import EPS_END, PAPER_LR, DQNConfig, TrainConfig
 from rl.denormals import denormals_flushed, flush_denormals_for_new_threads
 from rl.trainer import Trainer
 
@@ -276,6 +276,7 @@ def authors_dqn() -> DQNConfig:
         lr=PAPER_LR,  # both trainers the same step size (ours would take it from the budget)
         replay_size=100_000,  # both the same replay (the reference cannot take it from the budget)
         lr_decay_to=1.0,  # and a constant step, the only one the reference has
+        eps_end=EPS_END,  # and the same floor (ours would take it from the budget)
     )
 
 

@@ -73,6 +73,8 @@ class ReferenceTrainer:
             )
         if dqn.target_update == "hard" and dqn.target_period is None:  # the same
             raise ValueError("target_period: the reference trainer needs a period for hard updates")
+        if dqn.eps_end is None:  # the same
+            raise ValueError("eps_end: the reference trainer needs epsilon's floor")
         if dqn.lr_decay_to != 1.0:  # it steps at a constant lr
             raise ValueError("lr_decay_to: the reference trainer steps at a constant lr (1.0)")
         torch.manual_seed(seed)

@@ -30,7 +30,8 @@ choice, made to learn well on the batched trainer and written down here:
   "Learner settings"): at 20 000 episodes of the paper scenario they bring Co- and PCo-MARL
   at U = 10 from P1 about 5 (the earlier 1/64 without Double DQN, worse than the random walk)
   to about 1.85, at four times the gradient steps;
-* epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames, and the
+* epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames (to 0.1
+  for PCo-MARL in a long run on more than 25 clusters: :func:`default_eps_end`), and the
   step size falls linearly over the second half from ``lr`` to a tenth of it at the last frame
   (``lr_decay_to`` 0.1, :data:`DEFAULT_LR_DECAY_TO`; 1 gives the paper's constant step);
 * hard target updates every 250 gradient steps, every 1 000 in a long run for a learner with
@@ -69,6 +70,7 @@ __all__ = [
     "budget_defaults",
     "min_updates_per_frame",
     "default_replay_size",
+    "default_eps_end",
     "default_target_period",
     "DEFAULT_LR_DECAY_TO",
     "saved_dqn_config",
@@ -173,7 +175,12 @@ class DQNConfig(_Config):
         None, "gradient steps per training frame, of one episode (none: from the budget)", float
     )
     eps_start: float = _f(1.0, "exploration rate at the start")
-    eps_end: float = _f(0.05, "exploration rate after the decay")
+    eps_end: float | None = _f(
+        None,
+        "exploration rate after the decay (none: from the cluster count and the budget, "
+        "rl.config.default_eps_end)",
+        float,
+    )
     eps_decay: float = _f(0.5, "fraction of the training frames over which epsilon decays linearly")
     lr_decay_to: float = _f(
         DEFAULT_LR_DECAY_TO,
@@ -228,7 +235,9 @@ class DQNConfig(_Config):
         if self.target_period is not None:
             _int_at_least(self, "target_period", 1)
         _int_at_least(self, "n_step", 1, MAX_N_STEP)
-        _unit_interval(self, "eps_start", "eps_end", "eps_decay", "tau")
+        _unit_interval(self, "eps_start", "eps_decay", "tau")
+        if self.eps_end is not None:
+            _unit_interval(self, "eps_end")
         _unit_interval(self, "lr_decay_to")
         _choice(self, "reward", REWARDS)
         for name in ("double", "reward_centering", "bootstrap_at_horizon"):
@@ -381,6 +390,13 @@ TARGET_PERIOD = 250
 SLOW_TARGET_PERIOD = 1000
 
 
+def long_run_on_many_clusters(frames: int, clusters: int) -> bool:
+    """Whether a run of ``frames`` training frames on ``clusters`` clusters takes the settings
+    of long runs on many clusters (:func:`default_target_period`, :func:`default_eps_end`): from
+    :data:`SHORT_RUN_FRAMES` frames on, on more than :data:`CLUSTERS_AT_FLOOR` = 25 clusters."""
+    return frames >= SHORT_RUN_FRAMES and int(clusters) > CLUSTERS_AT_FLOOR
+
+
 def default_target_period(scheme: str, uavs: int, frames: int, clusters: int) -> int:
     """Gradient steps between hard target updates for ``scheme`` with ``uavs`` UAVs on
     ``clusters`` clusters, in a run of ``frames`` training frames (of one episode each).
@@ -414,11 +430,42 @@ def default_target_period(scheme: str, uavs: int, frames: int, clusters: int) ->
     (``results/fig-rate-100k/``). On 12 clusters the per-UAV learners at 250 hold level to
     100 000 episodes (``learner-settings-100k-u10``), so they keep it there.
     """
-    long_run = frames >= SHORT_RUN_FRAMES
-    joint = scheme == "c-rl" and int(uavs) >= 2
-    if long_run and (joint or int(clusters) > CLUSTERS_AT_FLOOR):
+    joint_long_run = scheme == "c-rl" and int(uavs) >= 2 and frames >= SHORT_RUN_FRAMES
+    if joint_long_run or long_run_on_many_clusters(frames, clusters):
         return SLOW_TARGET_PERIOD
     return TARGET_PERIOD
+
+
+#: Epsilon's floor (after its decay): everywhere but where default_eps_end widens it, and there.
+EPS_END = 0.05
+WIDE_EPS_END = 0.1
+#: The schemes whose floor is widened in a long run on many clusters (default_eps_end).
+WIDE_FLOOR_SCHEMES = frozenset({"pco-marl"})
+
+
+def default_eps_end(scheme: str, frames: int, clusters: int) -> float:
+    """Epsilon's floor for ``scheme`` in a run of ``frames`` training frames on ``clusters``
+    clusters.
+
+    0.1 for PCo-MARL in a long run on more than 25 clusters (:func:`long_run_on_many_clusters`),
+    0.05 otherwise (the paper scenario has 12).
+
+    Why: at the paper's 100 000 episodes on 30 clusters (half duplex 25 Mbps, U = 10) with the
+    slow target (:func:`default_target_period`), PCo-MARL at 0.05 still had one TD-loss onset
+    per run (at 89 664 and 65 024 episodes), a dip to greedy AoI 2.606 on instance 1 and a
+    last evaluation on instance 0 2.9% above its level from 70 000 to 95 000; it ended at P1
+    2.314 and 2.195. At 0.1 neither run has an onset, the worst evaluations after the floor
+    are 2.033 and 2.032, and they end at P1 2.182 and 2.168 (AoI 1.999, 2.000), at or below
+    the best plans known (2.182, 2.180) and below the greedy planner's (2.204, 2.180).
+    Co-MARL needs no wider floor there: at 0.05 it converges on both instances without an
+    onset (P1 2.175, 2.163, below every planner's), and at 0.1 on instance 0 it ends the same
+    (2.178). D-MARL gains nothing from it either: on instance 0 it ends
+    at P1 5.048 at 0.1 against 4.936 at 0.05 (random walk 5.206), its greedy AoI after the
+    floor within 3.02-3.33 at 0.1 and 3.10-3.39 at 0.05. The runs: ``results/fig-rate-100k/``.
+    """
+    if scheme in WIDE_FLOOR_SCHEMES and long_run_on_many_clusters(frames, clusters):
+        return WIDE_EPS_END
+    return EPS_END
 
 
 #: DQN settings added after runs were saved, with the value the runs saved before them trained
@@ -436,9 +483,10 @@ def saved_dqn_config(data: dict[str, Any]) -> DQNConfig:
 def untrained_config(dqn: DQNConfig | None = None) -> DQNConfig:
     """``dqn`` (default: the defaults) for untrained networks that only act (conformance
     tests, Table II's counts): the settings that follow the budget and matter to training
-    only, the step size and the target period, filled in with the paper's values."""
+    only, the step size, the target period and epsilon's floor, filled in with the paper's
+    values."""
     dqn = dqn or DQNConfig()
-    changes = {"lr": PAPER_LR, "target_period": TARGET_PERIOD}
+    changes = {"lr": PAPER_LR, "target_period": TARGET_PERIOD, "eps_end": EPS_END}
     return dqn.replace(**{k: v for k, v in changes.items() if getattr(dqn, k) is None})
 
 
@@ -466,7 +514,9 @@ def budget_defaults(
       robin on 4 of 12 seeds, at 1e-3 on 12 of 12; PCo-MARL 8 and 10 of 12);
     * ``target_period`` = :func:`default_target_period` (``config.scheme``, ``uavs``, F,
       ``clusters``): 1 000 from 160 000 frames on for C-RL at U >= 2 and on more than 25
-      clusters, 250 otherwise.
+      clusters, 250 otherwise;
+    * ``eps_end`` = :func:`default_eps_end` (``config.scheme``, F, ``clusters``): 0.1 from
+      160 000 frames on for PCo-MARL on more than 25 clusters, 0.05 otherwise.
 
     A setting given explicitly is kept. The trainer stores the filled-in values, so a resumed
     run keeps them even when its budget is raised.
@@ -487,4 +537,6 @@ def budget_defaults(
         changes["lr"] = PAPER_LR if frames >= SHORT_RUN_FRAMES else SHORT_RUN_LR
     if dqn.target_period is None:
         changes["target_period"] = default_target_period(config.scheme, uavs, frames, clusters)
+    if dqn.eps_end is None:
+        changes["eps_end"] = default_eps_end(config.scheme, frames, clusters)
     return config, (dqn.replace(**changes) if changes else dqn)

@@ -16,6 +16,7 @@ DQN = DQNConfig(
     target_period=5,
     replay_size=500,
     lr_decay_to=1.0,
+    eps_end=0.05,
 )
 
 

@@ -25,9 +25,12 @@ def test_the_reference_trainer_bounds_its_replay_and_steps_once_per_agent_per_fr
     assert trainer.updates == (100 - 31) * trainer.scheme.groups
 
 
-def test_the_reference_trainer_refuses_a_replay_or_target_period_left_to_the_budget(small_instance):
+def test_the_reference_trainer_refuses_settings_left_to_the_budget(small_instance):
     with pytest.raises(ValueError, match="replay_size"):
         ReferenceTrainer(small_instance, "pco-marl", DQNConfig(), seed=0)
     hard = DQNConfig(replay_size=100, lr=1e-4, lr_decay_to=1.0)  # target period left to the budget
     with pytest.raises(ValueError, match="target_period"):
         ReferenceTrainer(small_instance, "pco-marl", hard, seed=0)
+    no_floor = replace(authors_dqn(), eps_end=None)  # epsilon's floor left to the budget
+    with pytest.raises(ValueError, match="eps_end"):
+        ReferenceTrainer(small_instance, "pco-marl", no_floor, seed=0)

@@ -268,10 +268,13 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
         for sc, n, c in (("pco-marl", 100_000, 30), ("co-marl", 20_000, 26), ("d-marl", 400, 30))
     ]
     assert [d.target_period for d in many] == [1_000, 1_000, 250]
+    # ... and PCo-MARL explores more after the decay (epsilon's floor 0.1 instead of 0.05).
+    assert [d.eps_end for d in many] == [0.1, 0.05, 0.05]
+    assert paper[1].eps_end == 0.05
     edge = budget_defaults(
         TrainConfig(scheme="pco-marl", episodes=100_000), DQNConfig(), 60, 25, 10
     )
-    assert edge[1].target_period == 250
+    assert (edge[1].target_period, edge[1].eps_end) == (250, 0.05)
     short = budget_defaults(
         TrainConfig(episodes=400), DQNConfig(), horizon=12, clusters=12, uavs=10
     )
@@ -295,6 +298,7 @@ def test_settings_left_unset_follow_the_budget_and_are_stored(inst, tmp_path):
         replay_size=900,
         lr_decay_to=0.5,
         target_period=9,
+        eps_end=0.2,
     )
     assert budget_defaults(
         TrainConfig(episodes=400, envs=3), given, horizon=12, clusters=12, uavs=10

@@ -538,10 +538,11 @@ def test_learner_cells_carry_their_schemes_target_period():
     assert [c.params["dqn"]["target_period"] for c in study.cells(short)] == [250]
 
 
-def test_rate_cells_on_many_clusters_take_the_slower_target_and_only_they_are_rekeyed():
+def test_rate_cells_on_many_clusters_take_their_own_settings_and_only_they_are_rekeyed():
     # Half duplex at 25 Mbps has 30 clusters, at 30 Mbps 25: from 26 clusters on the learners
-    # update their target every 1 000 steps in a long run. A study run with the old period
-    # given explicitly has the old cells (same key digest), so earlier records stay reachable.
+    # update their target every 1 000 steps in a long run, and PCo-MARL keeps epsilon at 0.1. A
+    # study run with the old settings given explicitly has the old cells (same key digest), so
+    # earlier records stay reachable.
     study = get_study("fig-rate")
     rates = (("rates_mbps", [25, 30]), ("duplex", ["half"]), ("methods", ["pco-marl", "d-marl"]))
 
@@ -556,17 +557,21 @@ def test_rate_cells_on_many_clusters_take_the_slower_target_and_only_they_are_re
         budget.validate()
         return {c.key: c for c in study.cells(budget)}
 
-    now, old = cells(), cells(("dqn", {"target_period": 250}))
-    assert {k: c.params["dqn"]["target_period"] for k, c in now.items()} == {
-        "pco-marl/half-R25/s0": 1_000,
-        "d-marl/half-R25/s0": 1_000,
-        "pco-marl/half-R30/s0": 250,
-        "d-marl/half-R30/s0": 250,
+    now = cells()
+    old = cells(("dqn", {"target_period": 250, "eps_end": 0.05}))
+    slow_target = cells(("dqn", {"eps_end": 0.05}))  # the defaults of sessions 35-36
+    assert {
+        k: (c.params["dqn"]["target_period"], c.params["dqn"]["eps_end"]) for k, c in now.items()
+    } == {
+        "pco-marl/half-R25/s0": (1_000, 0.1),
+        "d-marl/half-R25/s0": (1_000, 0.05),
+        "pco-marl/half-R30/s0": (250, 0.05),
+        "d-marl/half-R30/s0": (250, 0.05),
     }
-    assert {k for k in now if now[k].digest != old[k].digest} == {
-        "pco-marl/half-R25/s0",
-        "d-marl/half-R25/s0",
-    }
+    many = {"pco-marl/half-R25/s0", "d-marl/half-R25/s0"}
+    assert {k for k in now if now[k].digest != old[k].digest} == many
+    assert {k for k in now if now[k].digest != slow_target[k].digest} == {"pco-marl/half-R25/s0"}
+    assert {k for k in old if old[k].digest != slow_target[k].digest} == many
 
 
 #: A small fig-uavs budget with both kinds of C-RL cell (U = 1, 2) and a per-UAV learner.
