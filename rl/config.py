@@ -177,8 +177,8 @@ class DQNConfig(_Config):
     eps_start: float = _f(1.0, "exploration rate at the start")
     eps_end: float | None = _f(
         None,
-        "exploration rate after the decay (none: from the cluster count and the budget, "
-        "rl.config.default_eps_end)",
+        "exploration rate after the decay (none: from the scheme, the cluster count and the "
+        "budget, rl.config.default_eps_end)",
         float,
     )
     eps_decay: float = _f(0.5, "fraction of the training frames over which epsilon decays linearly")
