@@ -23,11 +23,10 @@ from __future__ import annotations
 import json
 import math
 import sys
-from argparse import ArgumentTypeError
 from dataclasses import dataclass
 from pathlib import Path
 
-from aoi_opt.cli import nonnegative_int
+from aoi_opt.cli import OneLineParser, nonnegative_int
 from rl.train_metrics import read_metrics
 
 __all__ = ["RunSummary", "summarise", "main"]
@@ -158,29 +157,34 @@ def _record_rows(path: Path) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Print one line per run given on the command line; exit 2 on a missing or empty file
-    or a bad ``--from``."""
-    paths = list(sys.argv[1:] if argv is None else argv)
-    start = None
-    if paths[:1] == ["--from"]:
+    """Print one line per run given on the command line; exit 2 on a missing or empty file.
+    A usage error (no run, a bad ``--from``) is one line and SystemExit(2), as in every CLI
+    here (:class:`aoi_opt.cli.OneLineParser`)."""
+    p = OneLineParser(
+        prog="python -m studies.divergence",
+        tool="studies.divergence",
+        description=" ".join(__doc__.split("\n\n")[0].split()),
+    )
+    p.add_argument(
+        "runs",
+        nargs="+",
+        metavar="RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON",
+        help="a training run's folder or metrics.csv, or a learner cell's record",
+    )
+    p.add_argument(
+        "--from",
+        dest="start",
+        type=nonnegative_int,
+        default=None,
+        metavar="EPISODES",
+        help="also give the worst greedy AoI and best greedy P1 from this many episodes on",
+    )
+    args = p.parse_args(argv)
+    for path in args.runs:
         try:
-            start = nonnegative_int(paths[1] if len(paths) > 1 else "")
-        except ArgumentTypeError as exc:
-            print(f"error: --from: {exc}", file=sys.stderr)
-            return 2
-        paths = paths[2:]
-    if not paths:
-        print(
-            "usage: python -m studies.divergence [--from EPISODES] "
-            "RUN_DIR_OR_METRICS_CSV_OR_CELL_JSON [...]",
-            file=sys.stderr,
-        )
-        return 2
-    for p in paths:
-        try:
-            print(summarise(p).line(start))
+            print(summarise(path).line(args.start))
         except (OSError, ValueError, KeyError) as exc:
-            print(f"error: {p}: {exc}", file=sys.stderr)
+            print(f"error: {path}: {exc}", file=sys.stderr)
             return 2
     return 0
 

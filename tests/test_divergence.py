@@ -21,6 +21,17 @@ def _write(path, losses, aois, evals=None):
             w.writerow(row)
 
 
+def _assert_usage_error(argv, names, capsys):
+    """``main(argv)`` stops with status 2 and one error line that names ``names``."""
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("studies.divergence: error:"), err
+    assert names in err[0], err
+
+
 def test_the_onset_is_the_first_row_past_the_loss_minimum_above_three_times_it(tmp_path):
     losses = [0.02, 0.01, 0.005, 0.004, 0.003, 0.0035, 0.005, 0.0095, 0.05, 1.0]
     aois = [5.0, 4.8, 4.5, 4.3, 4.1, 4.0, 4.1, 4.6, 6.0, 7.0]
@@ -39,7 +50,7 @@ def test_a_stable_run_has_no_onset_and_bad_input_exits_2(tmp_path, capsys):
     assert main([str(tmp_path / "run.csv")]) == 0
     assert "onset (> 3x lowest) none" in capsys.readouterr().out
     assert main([str(tmp_path / "missing.csv")]) == 2
-    assert main([]) == 2
+    _assert_usage_error([], "RUN_DIR", capsys)
 
 
 def test_a_cell_record_curve_keeps_the_loss_and_gives_the_same_summary(tmp_path):
@@ -86,6 +97,6 @@ def test_from_gives_the_worst_aoi_and_best_p1_of_the_late_evaluations(tmp_path, 
     assert out.strip().endswith(
         "from 300: worst greedy AoI 9.500 at 640, best greedy P1 3.500 at 448"
     )
-    assert main(["--from", "-5", str(tmp_path)]) == 2
-    assert main(["--from"]) == 2
-    assert "--from" in capsys.readouterr().err
+    _assert_usage_error(["--from", "-5", str(tmp_path)], "--from", capsys)
+    _assert_usage_error(["--from"], "--from", capsys)
+    _assert_usage_error(["--from", "abc", str(tmp_path)], "--from", capsys)
