@@ -1,6 +1,7 @@
 import csv
 
 import pytest
+from usage_errors import assert_usage_error
 
 from rl.train_metrics import METRIC_FIELDS
 from studies.divergence import main, summarise
@@ -21,15 +22,8 @@ def _write(path, losses, aois, evals=None):
             w.writerow(row)
 
 
-def _assert_usage_error(argv, names, capsys):
-    """``main(argv)`` stops with status 2 and one error line that names ``names``."""
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as stop:
-        main(argv)
-    assert stop.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("studies.divergence: error:"), err
-    assert names in err[0], err
+def _assert_usage_error(argv, needle, capsys):
+    assert_usage_error(main, argv, "studies.divergence", needle, capsys)
 
 
 def test_the_onset_is_the_first_row_past_the_loss_minimum_above_three_times_it(tmp_path):

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from usage_errors import assert_usage_error
 
 from aoi_opt import Scenario, evaluate_policy, make_instance
 from aoi_opt.cli import main as aoi_opt_main
@@ -88,12 +89,7 @@ def test_the_command_prints_a_line_per_policy_and_exits_2_on_bad_input(d_marl_ru
         ([path, "--epsilons", "a,b"], "--epsilons"),
         ([], "checkpoint"),
     ):
-        with pytest.raises(SystemExit) as stop:
-            main(argv)
-        assert stop.value.code == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("studies.exploration: error:"), err
-        assert option in err[0]
+        assert_usage_error(main, argv, "studies.exploration", option, capsys)
 
 
 def test_aoi_opt_evaluate_scores_epsilon_greedy(d_marl_run, capsys):
