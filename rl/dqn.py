@@ -310,6 +310,15 @@ class DQNLearner(QNetworks):
         self._update_target()
         return StepStats(q, y, diff, self.seeds, cfg.loss, cfg.huber_delta)
 
+    def reconfigure(self, cfg: DQNConfig) -> None:
+        """Take ``cfg`` for the next updates (loss, targets, step size; the trainer checks which
+        settings may change mid-run: :meth:`rl.trainer.Trainer.change_settings`). The networks,
+        the optimiser's moments and the update count stay; the step's arithmetic is rebuilt."""
+        if tuple(cfg.hidden) != tuple(self.cfg.hidden):
+            raise RLConfigError("hidden", "the networks' layers cannot change mid-run")
+        self.cfg = cfg
+        self._step = None
+
     def set_step_size(self, lr: float) -> None:
         """Adam's step size for the next updates (the trainer's schedule, ``lr_decay_to``)."""
         for group in self.optimizer.param_groups:

@@ -74,7 +74,36 @@ from .train_checkpoints import TrainerCheckpoints
 from .train_metrics import METRIC_FIELDS, TrainerMetrics
 from .train_signals import install_stop_signals
 
-__all__ = ["Trainer", "TrainResult", "SeedResult", "METRIC_FIELDS", "seed_folder"]
+#: The :class:`DQNConfig` settings that :meth:`Trainer.change_settings` may change mid-run.
+CHANGEABLE_SETTINGS = frozenset(
+    {
+        "lr",
+        "lr_decay_to",
+        "eps_start",
+        "eps_end",
+        "eps_decay",
+        "loss",
+        "huber_delta",
+        "double",
+        "batch_size",
+        "updates_per_frame",
+        "learning_starts",
+        "target_update",
+        "target_period",
+        "tau",
+        "reward_centering",
+        "centering_rate",
+    }
+)
+
+__all__ = [
+    "Trainer",
+    "TrainResult",
+    "SeedResult",
+    "METRIC_FIELDS",
+    "CHANGEABLE_SETTINGS",
+    "seed_folder",
+]
 
 
 @dataclass
@@ -298,6 +327,26 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         if d.lr_decay_to == 1.0 or f <= start or end <= start:
             return d.lr
         return d.lr * (1.0 - (1.0 - d.lr_decay_to) * min(1.0, (f - start) / (end - start)))
+
+    def change_settings(self, **changes) -> DQNConfig:
+        """Change learner settings of a running trainer (one resumed from a checkpoint, say)
+        for the frames still to play; returns the new settings.
+
+        Only :data:`CHANGEABLE_SETTINGS` may change: the schedules (epsilon's and the step's,
+        which are functions of the frames played, so a changed schedule takes effect at once
+        at its value for the current frame), the loss, the targets, the steps per frame and
+        the batch size, and reward centering. The others fix tensor shapes (``hidden``,
+        ``replay_size``, ``n_step``) or what the replay already holds (``reward``,
+        ``reward_scale``, ``bootstrap_at_horizon``, and ``gamma``, which n-step returns hold). Values are
+        checked as :class:`DQNConfig` checks them (RLConfigError naming the field).
+        """
+        fixed = sorted(set(changes) - CHANGEABLE_SETTINGS)
+        if fixed:
+            allowed = ", ".join(sorted(CHANGEABLE_SETTINGS))
+            raise RLConfigError(fixed[0], f"cannot change mid-run; changeable: {allowed}")
+        self.dqn = self.dqn.replace(**changes)
+        self.learner.reconfigure(self.dqn)
+        return self.dqn
 
     # ------------------------------------------------------------------ one batch
     def play_batch(self, batch: int) -> list[dict]:
