@@ -68,7 +68,6 @@ def replay(
         stats = trainer.play_batch(trainer.config.envs)
         trainer.episodes_done += trainer.config.envs
         centre = trainer.reward_mean
-        per_seed = len(stats)
         for s, st in enumerate(stats):
             row = {
                 "seed": trainer.seeds[s],
@@ -78,7 +77,7 @@ def replay(
                 "train_average_aoi": float(st["average_aoi"]),
                 "loss": float(st["loss"]),
                 "q_mean": float(st["q"]),
-                "reward_centre": _centre(centre, s, per_seed),
+                "reward_centre": _centre(centre, s, len(stats)),
                 "greedy_average_aoi": math.nan,
                 "greedy_objective": math.nan,
             }
