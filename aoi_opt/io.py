@@ -7,9 +7,12 @@ in the same folder and renamed into place, so a crash never leaves half a file b
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import tempfile
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
@@ -19,6 +22,7 @@ from .errors import InstanceFileError
 
 __all__ = [
     "write_json_atomic",
+    "write_csv_atomic",
     "read_versioned_json",
     "atomic_write_bytes",
     "integer_array",
@@ -51,6 +55,17 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> None:
 def write_json_atomic(path: str | Path, obj: dict[str, Any]) -> None:
     """Write ``obj`` as indented JSON to ``path`` atomically."""
     atomic_write_bytes(path, (json.dumps(obj, indent=1) + "\n").encode())
+
+
+def write_csv_atomic(path: str | Path, columns: Sequence[str], rows: Iterable[dict]) -> None:
+    """Write ``rows`` as CSV with a header of ``columns`` to ``path`` atomically (a missing or
+    None value is an empty field)."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: "" if row.get(k) is None else row.get(k) for k in columns})
+    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def read_versioned_json(path: str | Path, fmt: str, versions: tuple[int, ...]) -> dict[str, Any]:

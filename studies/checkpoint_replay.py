@@ -22,8 +22,6 @@ K-th batch the greedy evaluation's average AoI and P1 (the run's own evaluation 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
 import math
 import sys
@@ -33,7 +31,7 @@ import torch
 
 from aoi_opt.cli import OneLineParser, nonnegative_int, output_path, positive_int
 from aoi_opt.errors import AoiOptError
-from aoi_opt.io import atomic_write_bytes
+from aoi_opt.io import write_csv_atomic
 from rl.trainer import Trainer
 
 __all__ = ["FIELDS", "replay", "main"]
@@ -67,7 +65,6 @@ def replay(
         eps, step = trainer.epsilon(), trainer.step_size()
         stats = trainer.play_batch(trainer.config.envs)
         trainer.episodes_done += trainer.config.envs
-        centre = trainer.reward_mean
         for s, st in enumerate(stats):
             row = {
                 "seed": trainer.seeds[s],
@@ -77,7 +74,7 @@ def replay(
                 "train_average_aoi": float(st["average_aoi"]),
                 "loss": float(st["loss"]),
                 "q_mean": float(st["q"]),
-                "reward_centre": _centre(centre, s, len(stats)),
+                "reward_centre": _centre(trainer, s),
                 "greedy_average_aoi": math.nan,
                 "greedy_objective": math.nan,
             }
@@ -91,12 +88,12 @@ def replay(
     return rows
 
 
-def _centre(reward_mean, seed: int, seeds: int) -> float:
-    """Seed number ``seed``'s mean reward centre over its learners (NaN before learning)."""
-    if reward_mean is None:
+def _centre(trainer: Trainer, index: int) -> float:
+    """Seed number ``index``'s reward centre, the mean over its learners (NaN before
+    learning starts)."""
+    if trainer.reward_mean is None:
         return math.nan
-    per = reward_mean.numel() // seeds
-    return float(reward_mean[seed * per : (seed + 1) * per].mean())
+    return float(trainer.reward_mean[trainer.learner.seed_block(index)].mean())
 
 
 def _line(row: dict) -> str:
@@ -108,14 +105,6 @@ def _line(row: dict) -> str:
     if not math.isnan(row["greedy_average_aoi"]):
         text += f" greedy AoI {row['greedy_average_aoi']:.3f} P1 {row['greedy_objective']:.3f}"
     return text
-
-
-def _csv_bytes(rows: list[dict]) -> bytes:
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=FIELDS, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return out.getvalue().encode()
 
 
 def _settings(text: str) -> dict:
@@ -172,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(_line(row), flush=True)
         if args.csv is not None:
-            atomic_write_bytes(Path(args.csv), _csv_bytes(rows))
+            write_csv_atomic(Path(args.csv), FIELDS, rows)
 
     replay(trainer, args.batches, args.greedy_every, on_row=show)
     return 0

@@ -9,7 +9,6 @@ every scalar of the result (``objective``, ``average_aoi``, ``bound``, ...), ``w
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
@@ -20,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from aoi_opt import __version__
-from aoi_opt.io import atomic_write_bytes, write_json_atomic
+from aoi_opt.io import atomic_write_bytes, write_csv_atomic, write_json_atomic
 from aoi_opt.policy import mean_ci
 
 from .cells import canonical_json
@@ -85,13 +84,8 @@ def write_cells_csv(records: Sequence[dict], path: str | Path) -> Path:
                 if k not in results:
                     results.append(k)
     columns = [*CSV_LEAD, *tags, "seed", *results, *_TAIL]
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: "" if row.get(k) is None else row.get(k) for k in columns})
     path = Path(path)
-    atomic_write_bytes(path, buf.getvalue().encode())
+    write_csv_atomic(path, columns, rows)
     return path
 
 
