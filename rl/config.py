@@ -187,6 +187,11 @@ class DQNConfig(_Config):
         "step size at the end of training, as a fraction of lr, reached linearly from the end of "
         "epsilon's decay (1: constant, the paper's)",
     )
+    lr_decay_end: float = _f(
+        1.0,
+        "fraction of the training frames by which the step has reached lr * lr_decay_to, held "
+        "after (from eps_decay to 1; 1: the last frame)",
+    )
     target_update: str = _f("hard", "target network update: 'hard' (copy) or 'soft' (Polyak)")
     target_period: int | None = _f(
         None,
@@ -238,7 +243,13 @@ class DQNConfig(_Config):
         _unit_interval(self, "eps_start", "eps_decay", "tau")
         if self.eps_end is not None:
             _unit_interval(self, "eps_end")
-        _unit_interval(self, "lr_decay_to")
+        _unit_interval(self, "lr_decay_to", "lr_decay_end")
+        if self.lr_decay_end < self.eps_decay:
+            raise RLConfigError(
+                "lr_decay_end",
+                f"must lie in [eps_decay, 1] = [{self.eps_decay}, 1] (the step's decay starts at "
+                f"epsilon's floor), got {self.lr_decay_end}",
+            )
         _choice(self, "reward", REWARDS)
         for name in ("double", "reward_centering", "bootstrap_at_horizon"):
             if not isinstance(getattr(self, name), bool):
@@ -471,7 +482,12 @@ def default_eps_end(scheme: str, frames: int, clusters: int) -> float:
 #: DQN settings added after runs were saved, with the value the runs saved before them trained
 #: with (a checkpoint or record without the field was trained so): the paper's reward, a
 #: constant step.
-ADDED_SINCE_SAVED = {"reward": "paper", "lr_decay_to": 1.0}
+ADDED_SINCE_SAVED = {"reward": "paper", "lr_decay_to": 1.0, "lr_decay_end": 1.0}
+
+#: DQN settings added after study cells were keyed, with the value that behaves as before
+#: them: a cell's key leaves such a setting out at that value (studies.base.learner_cell_params),
+#: so the records made before it keep their keys, and a cell that changes it gets a key of its own.
+KEY_NEUTRAL = {"lr_decay_end": 1.0}
 
 
 def saved_dqn_config(data: dict[str, Any]) -> DQNConfig:

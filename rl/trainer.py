@@ -79,6 +79,7 @@ CHANGEABLE_SETTINGS = frozenset(
     {
         "lr",
         "lr_decay_to",
+        "lr_decay_end",
         "eps_start",
         "eps_end",
         "eps_decay",
@@ -320,13 +321,15 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
 
     def step_size(self, frames: int | None = None) -> float:
         """Adam step size after ``frames`` training frames of a seed (default: now): ``lr``
-        until epsilon's decay ends, then linearly to ``lr * lr_decay_to`` at the last frame."""
+        until epsilon's decay ends, then linearly to ``lr * lr_decay_to`` by the frame
+        ``lr_decay_end * total_frames`` (the last one by default), held after it."""
         d = self.dqn
         f = self.frames if frames is None else frames
-        start, end = d.eps_decay * self.total_frames, self.total_frames
-        if d.lr_decay_to == 1.0 or f <= start or end <= start:
+        start, end = d.eps_decay * self.total_frames, d.lr_decay_end * self.total_frames
+        if d.lr_decay_to == 1.0 or f <= start:
             return d.lr
-        return d.lr * (1.0 - (1.0 - d.lr_decay_to) * min(1.0, (f - start) / (end - start)))
+        progress = 1.0 if end <= start else min(1.0, (f - start) / (end - start))
+        return d.lr * (1.0 - (1.0 - d.lr_decay_to) * progress)
 
     def change_settings(self, **changes) -> DQNConfig:
         """Change learner settings of a running trainer (one resumed from a checkpoint, say)
@@ -337,8 +340,8 @@ class Trainer(TrainerCheckpoints, TrainerMetrics):
         at its value for the current frame), the loss, the targets, the steps per frame and
         the batch size, and reward centering. The others fix tensor shapes (``hidden``,
         ``replay_size``, ``n_step``) or what the replay already holds (``reward``,
-        ``reward_scale``, ``bootstrap_at_horizon``, and ``gamma``, which n-step returns hold). Values are
-        checked as :class:`DQNConfig` checks them (RLConfigError naming the field).
+        ``reward_scale``, ``bootstrap_at_horizon``, and ``gamma``, which n-step returns hold).
+        Values are checked as :class:`DQNConfig` checks them (RLConfigError naming the field).
         """
         fixed = sorted(set(changes) - CHANGEABLE_SETTINGS)
         if fixed:

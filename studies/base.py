@@ -108,7 +108,7 @@ def learner_cell_params(
     setting written out.
 
     ``dqn`` holds every :class:`rl.config.DQNConfig` field (the defaults with ``changes``
-    applied) and ``train`` the given :class:`rl.config.TrainConfig` fields, with the settings
+    applied) but those at their :data:`rl.config.KEY_NEUTRAL` value, and ``train`` the given :class:`rl.config.TrainConfig` fields, with the settings
     that follow the budget (``envs``, ``updates_per_frame``, ``learning_starts``,
     ``target_period``...) filled in as the trainer fills them in
     (:func:`rl.config.budget_defaults`, for the scheme and for the horizon and the cluster
@@ -116,7 +116,7 @@ def learner_cell_params(
     says what it trains with: when a default or a budget rule changes, the cells it changes get
     new keys and run again instead of passing an old record off as new.
     """
-    from rl.config import DQNConfig, TrainConfig, budget_defaults
+    from rl.config import KEY_NEUTRAL, DQNConfig, TrainConfig, budget_defaults
 
     from .tasks import spec_scenario
 
@@ -128,7 +128,8 @@ def learner_cell_params(
         scenario.n_clusters,
         scenario.uavs,
     )
-    return {"train": {**train, "envs": config.envs}, "dqn": dqn.to_dict()}
+    keyed = {k: v for k, v in dqn.to_dict().items() if KEY_NEUTRAL.get(k, object()) != v}
+    return {"train": {**train, "envs": config.envs}, "dqn": keyed}
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from aoi_opt.io import write_json_atomic
-from rl.config import ADDED_SINCE_SAVED
+from rl.config import ADDED_SINCE_SAVED, KEY_NEUTRAL
 
 from .cells import Cell
 from .tasks import spec_scenario
@@ -40,8 +40,9 @@ _MAX_LEARNING_STARTS = 2_000
 _MIN_BATCHES, _MAX_ENVS = 25, 64
 
 #: DQN settings added after records were made, with the value that gives the behaviour from
-#: before they existed (a record without the field was trained so).
-_ADDED_SETTINGS = ADDED_SINCE_SAVED
+#: before they existed (a record without the field was trained so); a key leaves those of
+#: KEY_NEUTRAL out.
+_ADDED_SETTINGS = {k: v for k, v in ADDED_SINCE_SAVED.items() if k not in KEY_NEUTRAL}
 
 #: Renamed ``learner-settings`` candidates: old name -> (new name, old and new key prefix).
 _RENAMED_CANDIDATES = {"defaults": ("1/64", "defaults/", "1-64/")}

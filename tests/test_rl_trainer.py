@@ -338,11 +338,22 @@ def test_the_step_size_decays_after_epsilon_by_default(inst, tmp_path):
     assert {constant.step_size(f) for f in (0, total // 2, total)} == {1e-4}
     with pytest.raises(RLConfigError, match="lr_decay_to"):
         DQNConfig(lr_decay_to=1.5)
+    # lr_decay_end ends the decay earlier: a tenth by 60% of the frames here, held after.
+    early = Trainer(inst, _cfg("pco-marl"), DQN.replace(lr_decay_to=0.1, lr_decay_end=0.6))
+    assert [early.step_size(x * total) / 1e-4 for x in (0.5, 0.55, 0.6)] == (
+        pytest.approx([1.0, 0.55, 0.1])
+    )
+    assert early.step_size(total) == pytest.approx(1e-5)
+    abrupt = Trainer(inst, _cfg("pco-marl"), DQN.replace(lr_decay_to=0.1, lr_decay_end=0.5))
+    assert (abrupt.step_size(total // 2), abrupt.step_size(total // 2 + 1)) == (
+        pytest.approx((1e-4, 1e-5))
+    )
+    with pytest.raises(RLConfigError, match=r"lr_decay_end.*\[eps_decay, 1\] = \[0.5, 1\]"):
+        DQNConfig(lr_decay_end=0.4)
     # A run saved before the setting existed trained at a constant step, and resumes so.
     cfg = json.loads((out / "config.json").read_text())
-    assert saved_dqn_config({k: v for k, v in cfg["dqn_config"].items() if k != "lr_decay_to"}) == (
-        DQN
-    )
+    added = ("lr_decay_to", "lr_decay_end")
+    assert saved_dqn_config({k: v for k, v in cfg["dqn_config"].items() if k not in added}) == DQN
 
 
 def test_a_metrics_file_of_an_older_version_is_rewritten_with_the_current_columns(inst, tmp_path):

@@ -574,6 +574,34 @@ def test_rate_cells_on_many_clusters_take_their_own_settings_and_only_they_are_r
     assert {k for k in old if old[k].digest != slow_target[k].digest} == many
 
 
+def test_a_setting_added_since_keeps_the_cells_of_its_neutral_value():
+    # lr_decay_end came after the fig-rate-100k cells were made: at 1 (the step's decay to the
+    # last frame, as before) a cell's key leaves it out, so the committed record is still that
+    # cell's; at another value the cell is a new one that says so.
+    study = get_study("fig-rate")
+    rate = (
+        ("rates_mbps", [20]),
+        ("duplex", ["half"]),
+        ("methods", ["co-marl"]),
+        ("episodes", 100_000),
+        ("certify_time", 60),
+        ("eval_every", 5_000),
+    )
+
+    def cell(*extra):
+        budget = study.budget_class.resolve(StudyOptions(seeds=1, budget=rate + extra))
+        budget.validate()
+        (only,) = [c for c in study.cells(budget) if c.key == "co-marl/half-R20/s0"]
+        return only
+
+    committed = Path(__file__).parent.parent / "results/fig-rate-100k/cells"
+    today = cell()
+    assert (committed / today.filename).is_file() and "lr_decay_end" not in today.params["dqn"]
+    assert cell(("dqn", {"lr_decay_end": 1.0})).filename == today.filename
+    early = cell(("dqn", {"lr_decay_end": 0.55}))
+    assert early.filename != today.filename and early.params["dqn"]["lr_decay_end"] == 0.55
+
+
 #: A small fig-uavs budget with both kinds of C-RL cell (U = 1, 2) and a per-UAV learner.
 _FIG_UAVS_SMALL = (("uavs", [1, 2]), ("crl_uavs", [1, 2]), ("methods", ["c-rl", "co-marl"]))
 
