@@ -33,7 +33,8 @@ choice, made to learn well on the batched trainer and written down here:
 * epsilon decays linearly from 1.0 to 0.05 over the first half of the training frames (to 0.1
   for PCo-MARL in a long run on more than 25 clusters: :func:`default_eps_end`), and the
   step size falls linearly over the second half from ``lr`` to a tenth of it at the last frame
-  (``lr_decay_to`` 0.1, :data:`DEFAULT_LR_DECAY_TO`; 1 gives the paper's constant step);
+  (``lr_decay_to`` 0.1, :data:`DEFAULT_LR_DECAY_TO`; 1 gives the paper's constant step;
+  ``lr_decay_end`` below 1 ends the decay earlier and holds the small step after it);
 * hard target updates every 250 gradient steps, every 1 000 in a long run for a learner with
   many actions (C-RL at U >= 2, any learner on more than 25 clusters:
   :func:`default_target_period`); soft updates with ``tau`` as an option;
