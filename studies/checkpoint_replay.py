@@ -9,8 +9,11 @@ equal the run's own ``metrics.csv`` rows), changes the settings given with ``--s
 reward centering), then plays ``--batches`` batches of parallel episodes, learning as the run
 would. Nothing is written into the run's folder.
 
-    python -m studies.checkpoint_replay CHECKPOINT --batches N [--set '{"lr": 1e-5}']
+    python -m studies.checkpoint_replay CHECKPOINT --batches N [--set lr=1e-5 ...]
         [--greedy-every K] [--csv OUT.csv]
+
+``--set`` is repeatable: each item ``KEY=VALUE`` (VALUE read as JSON, else text, as the other
+commands' ``KEY=VALUE`` options) or a JSON object of several settings; later items win.
 
 Each line: training episodes done after the batch, epsilon and the step size it was played
 at, the batch's training average AoI (epsilon-greedy), the last TD loss and mean Q of the
@@ -29,7 +32,7 @@ from pathlib import Path
 
 import torch
 
-from aoi_opt.cli import OneLineParser, nonnegative_int, output_path, positive_int
+from aoi_opt.cli import OneLineParser, key_values, nonnegative_int, output_path, positive_int
 from aoi_opt.errors import AoiOptError
 from aoi_opt.io import write_csv_atomic
 from rl.trainer import Trainer
@@ -108,7 +111,13 @@ def _line(row: dict) -> str:
 
 
 def _settings(text: str) -> dict:
-    """argparse type: a JSON object of learner settings."""
+    """argparse type of one ``--set`` item: ``KEY=VALUE`` (:func:`aoi_opt.cli.key_values`) or
+    a JSON object of learner settings."""
+    if not text.lstrip().startswith("{"):
+        try:
+            return dict(key_values([text], "--set"))
+        except AoiOptError as exc:
+            raise argparse.ArgumentTypeError(f"{exc}, or a JSON object") from None
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -133,9 +142,11 @@ def main(argv: list[str] | None = None) -> int:
         "--set",
         dest="changes",
         type=_settings,
-        default={},
-        metavar="JSON",
-        help="learner settings to change, a JSON object (rl.trainer.CHANGEABLE_SETTINGS)",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a learner setting to change (repeatable; rl.trainer.CHANGEABLE_SETTINGS), "
+        "KEY=VALUE with VALUE read as JSON, or a JSON object of several",
     )
     p.add_argument(
         "--greedy-every",
@@ -146,15 +157,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--csv", type=output_path, default=None, help="also write the rows here")
     args = p.parse_args(argv)
+    changes = {k: v for item in args.changes for k, v in item.items()}
     try:
         trainer = Trainer.resume(args.checkpoint, out_dir=None)
-        if args.changes:
-            trainer.change_settings(**args.changes)
+        if changes:
+            trainer.change_settings(**changes)
     except (OSError, AoiOptError) as exc:
         print(f"studies.checkpoint_replay: error: {exc}", file=sys.stderr)
         return 2
     torch.set_num_threads(trainer.config.threads)
-    print(f"from {trainer.episodes_done} episodes; changed: {json.dumps(args.changes)}", flush=True)
+    print(f"from {trainer.episodes_done} episodes; changed: {json.dumps(changes)}", flush=True)
     rows: list[dict] = []
 
     def show(row: dict) -> None:

@@ -97,12 +97,34 @@ def test_cli_prints_a_line_per_batch_and_writes_the_rows(checkpoint, tmp_path, c
     assert float(rows[1]["greedy_objective"]) > 0
 
 
+def test_cli_set_takes_key_value_items_and_json_objects_alike(checkpoint, tmp_path, capsys):
+    """``--set eps_end=0.2 --set eps_start=0.2`` plays what the JSON object plays; a later item
+    wins over an earlier one."""
+    played = {}
+    for name, sets in {
+        "json": ['{"eps_end": 0.2, "eps_start": 0.2}'],
+        "items": ["eps_end=0.2", "eps_start=0.2"],
+        "mixed": ['{"eps_end": 0.5, "eps_start": 0.2}', "eps_end=0.2"],
+    }.items():
+        out = tmp_path / f"{name}.csv"
+        argv = [str(checkpoint), "--batches", "2", "--greedy-every", "0", "--csv", str(out)]
+        assert main([*argv, *(a for item in sets for a in ("--set", item))]) == 0
+        first = capsys.readouterr().out.splitlines()[0]
+        assert first == 'from 12 episodes; changed: {"eps_end": 0.2, "eps_start": 0.2}'
+        with open(out) as fh:
+            played[name] = [(r["epsilon"], r["loss"], r["q_mean"]) for r in csv.DictReader(fh)]
+    assert played["items"] == played["json"] == played["mixed"]
+    assert all(float(eps) == pytest.approx(0.2) for eps, _, _ in played["json"])
+
+
 @pytest.mark.parametrize(
     "argv, needle",
     [
         (["ck.pt"], "--batches"),
         (["ck.pt", "--batches", "0"], "--batches"),
-        (["ck.pt", "--batches", "1", "--set", "nope"], "not JSON"),
+        (["ck.pt", "--batches", "1", "--set", "nope"], "KEY=VALUE"),
+        (["ck.pt", "--batches", "1", "--set", "=0.1"], "KEY=VALUE"),
+        (["ck.pt", "--batches", "1", "--set", "{nope"], "not JSON"),
         (["ck.pt", "--batches", "1", "--set", "[1]"], "JSON object"),
         (["ck.pt", "--batches", "1", "--greedy-every", "-1"], "--greedy-every"),
     ],
