@@ -118,13 +118,10 @@ def _settings(text: str) -> dict:
             return dict(key_values([text], "--set"))
         except AoiOptError as exc:
             raise argparse.ArgumentTypeError(f"{exc}, or a JSON object") from None
-    try:
-        value = json.loads(text)
+    try:  # text from "{" that parses is a JSON object: nothing else to check
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise argparse.ArgumentTypeError(f"not JSON ({exc.msg}): {text!r}") from None
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f"need a JSON object of settings, got {text!r}")
-    return value
 
 
 def main(argv: list[str] | None = None) -> int:
