@@ -74,6 +74,8 @@ _UAV_METHODS = (
     "certified",
 )
 _QUICK_MPC = {"window": 3, "replan_every": 3, "time_limit": 2.0}
+#: Values of the budget's ``learner_score``: the learners' final networks, or their best evaluated.
+LEARNER_SCORES = ("final", "best-evaluation")
 
 
 @dataclass(frozen=True)
@@ -84,10 +86,25 @@ class _SweepBudget(LearnerBudget):
     mpc_options: dict = field(default_factory=dict)
     #: Seconds of ``aoi-opt certify`` per instance for the certified band (quick: 5 s).
     certify_time: float = 300.0
+    #: Which network of each learner the report scores: ``"final"`` (the network at the end of
+    #: training) or ``"best-evaluation"`` (the one of its best greedy evaluation during
+    #: training, by P1: the network the trainer keeps as ``best.pt``). A report choice only: the
+    #: cells and their keys are the same, so finished records can be reported either way.
+    learner_score: str = "final"
 
     def validate(self) -> None:
         super().validate()
         check_methods(self.methods, allowed=self.ALLOWED)
+        if self.learner_score not in LEARNER_SCORES:
+            allowed = ", ".join(repr(v) for v in LEARNER_SCORES)
+            raise AoiOptError(
+                f"budget learner_score: got {self.learner_score!r}; allowed: {allowed}"
+            )
+        if self.learner_score == "best-evaluation" and not self.eval_every:
+            raise AoiOptError(
+                "budget learner_score: 'best-evaluation' needs evaluations during training;"
+                " set eval_every > 0 (episodes between them)"
+            )
         if not self.certify_time > 0:
             raise AoiOptError(f"budget certify_time: got {self.certify_time}; must be > 0 s")
         if not isinstance(self.mpc_options, dict):
@@ -211,7 +228,7 @@ class _Sweep(Study):
         return [("", {})]
 
     def report(self, records, budget, out_dir: Path, quick: bool) -> StudyReport:
-        points = _collect(records, self.x_name)
+        points = _collect(records, self.x_name, budget.learner_score)
         files = []
         for metric, stem, ylabel in (
             ("average_aoi", self.stem, "average AoI (frames)"),
@@ -235,6 +252,13 @@ class _Sweep(Study):
                 " during training, mean and 95% band over seeds, a line per point of the figure:",
                 "",
                 *([f"![learning curves]({self.stem}-curves.png)"] if curves else []),
+            ]
+        if budget.learner_score == "best-evaluation":
+            md_tables += [
+                "",
+                "Training episodes at which each learner's best evaluation came, one per seed:",
+                "",
+                best_episodes_table(points, budget.methods, self.row_tags, self._order(budget)),
             ]
         md = [
             f"## Average AoI against {self.x_label}",
@@ -278,6 +302,8 @@ class _Sweep(Study):
                     continue
                 field_name = metric
                 label = m.label
+                if m.kind == "learner" and budget.learner_score == "best-evaluation":
+                    label += " (best evaluation)"
                 if m.kind == "bound":
                     field_name = "bound_aoi" if metric == "average_aoi" else "bound"
                     label = m.label + (" (AoI term)" if metric == "average_aoi" else " (P1)")
@@ -435,11 +461,18 @@ def _paper_setting(budget) -> bool:
     return budget.preset == "paper"
 
 
+_LEARNER_SCORED = {
+    "final": "greedy policy of the final networks scored",
+    "best-evaluation": "each scored by the networks of its best greedy evaluation during training"
+    " (lowest P1, the trainer's best.pt; `learner_score` best-evaluation), not the final ones",
+}
+
+
 def _doc_summary(budget) -> str:
     return (
         f"Preset `{budget.preset}`; {budget.seeds} seed(s) per point (instance seed = training"
         f" seed); learners trained for {budget.episodes_note()} ({budget.envs} in parallel),"
-        f" greedy policy scored; random walk scored over {budget.eval_episodes} episodes."
+        f" {_LEARNER_SCORED[budget.learner_score]}; random walk scored over {budget.eval_episodes} episodes."
         " Bands: 95% confidence interval of the mean over seeds. Bound: scheduling bound"
         " (with zeta = 0 for the average AoI). Certified: the optimum of P1 lies between the"
         " best proven bound of `aoi-opt certify`"
@@ -449,14 +482,20 @@ def _doc_summary(budget) -> str:
     )
 
 
-def _collect(records, x_name: str) -> dict:
+def _collect(records, x_name: str, learner_score: str = "final") -> dict:
     """``{"values": {(setting, method, field): [values over seeds]}, "settings": set}``.
+
+    With ``learner_score`` ``"best-evaluation"`` each learner is scored by its best greedy
+    evaluation during training (:func:`best_evaluation`) instead of its final network.
 
     The certified band's top is the best plan known for its instance: ``certify``'s own, or the
     P1 of any policy or learner of the study on the same instance where that is lower (each is
     a policy's mean cost, so no lower than the optimum).
     """
     ok = [rec for rec in records if rec.get("status") == "ok"]
+    if learner_score == "best-evaluation":
+        ok = [best_evaluation(rec) if METHODS[rec["params"]["method"]].kind == "learner" else rec
+              for rec in ok]  # fmt: skip
     best_plan = _best_plans(ok)
     values: dict[tuple, list[float]] = defaultdict(list)
     curves: dict[tuple, list[dict]] = defaultdict(list)
@@ -467,7 +506,7 @@ def _collect(records, x_name: str) -> dict:
         settings.add(key)
         name = rec["params"]["method"]
         result = rec.get("result") or {}
-        for field_name in ("average_aoi", "objective", "bound", "bound_aoi"):
+        for field_name in ("average_aoi", "objective", "bound", "bound_aoi", "best_episodes"):
             v = result.get(field_name)
             if v is None:
                 continue
@@ -482,6 +521,38 @@ def _collect(records, x_name: str) -> dict:
             for field_name, v in (("eval_before_last", evals[-2]), ("eval_last", evals[-1])):
                 values[(key, name, field_name)].append(float(v))
     return {"values": dict(values), "curves": dict(curves), "settings": settings, "x_name": x_name}
+
+
+def best_evaluation(rec: dict) -> dict:
+    """A learner's record scored by its best greedy evaluation during training (lowest P1, the
+    first of equals, as the trainer picks ``best.pt``): a copy whose ``result`` holds that
+    evaluation's P1 and average AoI, and ``best_episodes``, the training episodes it came at.
+
+    Each evaluation is one greedy episode, as the final score (the greedy policy is
+    deterministic on these instances), so it is that network's exact P1 on the instance.
+
+    Raises
+    ------
+    AoiOptError
+        Where the record holds no evaluations (trained with ``eval_every`` 0).
+    """
+    result = rec.get("result") or {}
+    curve = result.get("curve") or {}
+    evals = curve.get("eval_objective") or []
+    if not evals:
+        raise AoiOptError(
+            f"budget learner_score: cell {rec.get('key')!r} holds no evaluations during training"
+            " to pick the best of (trained with eval_every 0)"
+        )
+    i = int(np.argmin(evals))
+    best = {
+        **result,
+        "objective": float(evals[i]),
+        "average_aoi": float(curve["eval_average_aoi"][i]),
+        "power_term": float(evals[i]) - float(curve["eval_average_aoi"][i]),  # P1 = AoI + power
+        "best_episodes": int(curve["eval_episodes"][i]),
+    }
+    return {**rec, "result": best}
 
 
 #: Methods whose P1 is some policy's cost on the instance, so no lower than its optimum.
@@ -526,6 +597,20 @@ def convergence_table(points, methods, row_tags, order) -> str | None:
             rows.append(row)
     if not rows:
         return None
+    return markdown_table([*row_tags, *[METHODS[m].label for m in learners]], rows)
+
+
+def best_episodes_table(points, methods, row_tags, order) -> str:
+    """Markdown table of the training episodes of each learner's best evaluation, by seed (as
+    :func:`_collect` collected them with ``learner_score`` best-evaluation); n/a where none."""
+    learners = [m for m in methods if METHODS[m].kind == "learner"]
+    rows = []
+    for key in sorted(points["settings"], key=order):
+        row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
+        for name in learners:
+            eps = points["values"].get((key, name, "best_episodes"), [])
+            row.append(", ".join(f"{int(e)}" for e in eps) if eps else "n/a")
+        rows.append(row)
     return markdown_table([*row_tags, *[METHODS[m].label for m in learners]], rows)
 
 

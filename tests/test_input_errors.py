@@ -189,6 +189,8 @@ def test_any_budget_value_is_refused_before_any_cell_in_one_line(capsys, tmp_pat
         ("optimality-gap", "seeds=1000000", "budget seeds: got 1000000; must be an integer in [1, 1000]"),
         ("fig-rate", 'mpc_options={"window": -1}', "budget mpc_options: policy 'mpc' rejects"),
         ("fig-uavs", 'mpc_options={"nope": 1}', "budget mpc_options: policy 'mpc' rejects"),
+        ("fig-rate", "learner_score=last", "budget learner_score: got 'last'; allowed: 'final', 'best-evaluation'"),
+        ("fig-uavs", "learner_score=best-evaluation", "budget learner_score: 'best-evaluation' needs evaluations during training; set eval_every > 0"),
     ],
 )  # fmt: skip
 def test_bad_budgets_name_the_field(capsys, tmp_path, study, budget, needle):

@@ -433,6 +433,45 @@ def test_sweep_records_learner_evaluations_and_reports_convergence(tmp_path):
     assert "![learning curves](fig-uavs-curves.png)" in md
     assert (tmp_path / "fig-uavs-curves.png").exists()
 
+    # The same records reported at each learner's best evaluation: no cell runs again.
+    best = StudyOptions(quick=True, seeds=1, budget=(*budget, ("learner_score", "best-evaluation")))
+    again = run_study("fig-uavs", best, tmp_path, jobs=1, progress=False, report_only=True,
+                      log=lambda s: None)  # fmt: skip
+    assert again.summary.ran == 0
+    i = int(np.argmin(curve["eval_objective"]))
+    line = next(x for x in again.report.table.splitlines() if x.startswith("| 2 |"))
+    pco_cell = line.strip("|").split("|")[1]
+    assert float(pco_cell) == pytest.approx(curve["eval_average_aoi"][i], rel=1e-3)
+    assert "each scored by the networks of its best greedy evaluation" in again.report.markdown
+    assert f"| 2 | {curve['eval_episodes'][i]} |" in again.report.markdown
+
+
+def test_best_evaluation_scores_a_learner_by_its_lowest_evaluated_p1():
+    from studies.sweeps import _collect, best_evaluation
+
+    curve = {"eval_episodes": [10, 20, 30], "eval_objective": [3.0, 2.5, 2.5],
+             "eval_average_aoi": [2.0, 1.8, 1.7]}  # fmt: skip
+    params = {"method": "pco-marl", "instance": {"preset": "tiny", "seed": 0},
+              "tags": {"uavs": 2, "instance_seed": 0}}  # fmt: skip
+    rec = {
+        "status": "ok",
+        "key": "pco-marl/U2/s0",
+        "params": params,
+        "result": {"objective": 2.9, "average_aoi": 1.9, "power_term": 1.0, "curve": curve},
+    }
+    best = best_evaluation(rec)["result"]
+    # the first of equal P1s, as the trainer keeps best.pt (a strict improvement replaces it)
+    assert (best["objective"], best["average_aoi"], best["best_episodes"]) == (2.5, 1.8, 20)
+    assert best["power_term"] == pytest.approx(0.7)
+    assert rec["result"]["objective"] == 2.9  # the record itself is left as it was
+    policy = {**rec, "params": {**params, "method": "greedy"}}  # a policy keeps its own score
+    points = _collect([rec, policy], "uavs", "best-evaluation")
+    assert points["values"][((2,), "pco-marl", "objective")] == [2.5]
+    assert points["values"][((2,), "greedy", "objective")] == [2.9]
+    assert _collect([rec], "uavs")["values"][((2,), "pco-marl", "objective")] == [2.9]
+    with pytest.raises(AoiOptError, match="holds no evaluations during training"):
+        best_evaluation({**rec, "result": {"objective": 2.9}})
+
 
 def test_plot_mean_curve_averages_the_common_evaluations_with_a_band():
     from studies.outputs import plot_mean_curve, subplots
