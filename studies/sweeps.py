@@ -29,6 +29,7 @@ import numpy as np
 
 from aoi_opt.errors import AoiOptError
 from aoi_opt.scenario import Scenario
+from aoi_opt.validate import as_choice
 
 from .base import QUICK_DQN, LearnerBudget, Study, StudyReport, quick_note
 from .cells import Cell
@@ -95,11 +96,7 @@ class _SweepBudget(LearnerBudget):
     def validate(self) -> None:
         super().validate()
         check_methods(self.methods, allowed=self.ALLOWED)
-        if self.learner_score not in LEARNER_SCORES:
-            allowed = ", ".join(repr(v) for v in LEARNER_SCORES)
-            raise AoiOptError(
-                f"budget learner_score: got {self.learner_score!r}; allowed: {allowed}"
-            )
+        as_choice(self.learner_score, "budget learner_score", LEARNER_SCORES)
         if self.learner_score == "best-evaluation" and not self.eval_every:
             raise AoiOptError(
                 "budget learner_score: 'best-evaluation' needs evaluations during training;"
