@@ -342,7 +342,7 @@ class _Sweep(Study):
         """The learners' learning curves: greedy P1 and average AoI against training episodes
         (mean and 95% band over seeds), a column per learner, a row per (panel, metric), a
         line per point of the x-axis. Empty where no learner was evaluated during training."""
-        learners = [m for m in budget.methods if METHODS[m].kind == "learner"]
+        learners = _learners(budget.methods)
         curves = points["curves"]
         if not curves:
             return []
@@ -418,7 +418,7 @@ class _Sweep(Study):
         rows = []
         headers = [*self.row_tags, *[METHODS[m].label for m in budget.methods]]
         for key in sorted(points["settings"], key=self._order(budget)):
-            row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
+            row = _setting_cells(key)
             for name in budget.methods:
                 if METHODS[name].kind == "certified":
                     row.append(self._band_cell(points, key, name, metric))
@@ -576,10 +576,10 @@ def convergence_table(points, methods, row_tags, order) -> str | None:
     seeds) and the relative change between them, or None where no learner was evaluated
     during training (``eval_every`` 0). A change near 0 says the learner had converged at
     this budget; a clear fall says more episodes would still pay."""
-    learners = [m for m in methods if METHODS[m].kind == "learner"]
+    learners = _learners(methods)
     rows = []
     for key in sorted(points["settings"], key=order):
-        row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
+        row = _setting_cells(key)
         seen = False
         for name in learners:
             before = points["values"].get((key, name, "eval_before_last"), [])
@@ -600,15 +600,25 @@ def convergence_table(points, methods, row_tags, order) -> str | None:
 def best_episodes_table(points, methods, row_tags, order) -> str:
     """Markdown table of the training episodes of each learner's best evaluation, by seed (as
     :func:`_collect` collected them with ``learner_score`` best-evaluation); n/a where none."""
-    learners = [m for m in methods if METHODS[m].kind == "learner"]
+    learners = _learners(methods)
     rows = []
     for key in sorted(points["settings"], key=order):
-        row = [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
+        row = _setting_cells(key)
         for name in learners:
             eps = points["values"].get((key, name, "best_episodes"), [])
             row.append(", ".join(f"{int(e)}" for e in eps) if eps else "n/a")
         rows.append(row)
     return markdown_table([*row_tags, *[METHODS[m].label for m in learners]], rows)
+
+
+def _learners(methods) -> list[str]:
+    """The learners among ``methods``, in their order."""
+    return [m for m in methods if METHODS[m].kind == "learner"]
+
+
+def _setting_cells(key: tuple) -> list[str]:
+    """The first cells of a table row: the point ``key`` (as :func:`_setting_key`), as text."""
+    return [f"{v:g}" if isinstance(v, float) else str(v) for v in key]
 
 
 def _setting_key(tags: dict, x_name: str) -> tuple:
